@@ -1,9 +1,269 @@
-"""CLI for the evaluate stage."""
+"""CLI for the evaluate stage: ``simview evaluate`` and ``simview demo``."""
 
 from __future__ import annotations
 
 import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from simview.cli.common import parse_size
+from simview.errors import SimViewError
+
+
+def _csv(text: str) -> tuple[str, ...]:
+    items = tuple(s.strip() for s in text.split(",") if s.strip())
+    return items
+
+
+def _none_or_csv(text: str) -> tuple[str, ...]:
+    return () if text.strip().lower() in ("", "none") else _csv(text)
+
+
+def _add_settings(p: argparse.ArgumentParser) -> None:
+    """Options that override the run's settings (default: the demo's; --paper: the paper's)."""
+    g = p.add_argument_group("settings (defaults: tuned for the 2-core demo; --paper: the paper's)")
+    g.add_argument("--trials", type=int, default=None, help="trials (default 10)")
+    g.add_argument(
+        "--queries-per-instance", type=int, default=None, help="K queries per instance per trial"
+    )
+    g.add_argument(
+        "--query-pool", type=int, default=None, help="goal images rendered once per instance"
+    )
+    g.add_argument("--query-seed", type=int, default=None, help="seed of the query pool and draws")
+    g.add_argument(
+        "--finetune-runs",
+        type=int,
+        default=None,
+        help="fine-tuning seeds per home (0 = one per trial, as the paper)",
+    )
+    g.add_argument("--finetune-seed", type=int, default=None)
+    g.add_argument("--epochs", type=int, default=None, help="fine-tuning epochs")
+    g.add_argument(
+        "--max-per-instance",
+        type=int,
+        default=None,
+        help="observations per instance for fine-tuning (0 = all)",
+    )
+    g.add_argument("--spacing", type=float, default=None, help="exploration spacing (m)")
+    g.add_argument("--headings", type=int, default=None, help="headings per exploration point")
+    g.add_argument("--size", type=parse_size, default=None, help="exploration frame WxH")
+    g.add_argument(
+        "--presets",
+        type=_none_or_csv,
+        default=None,
+        help="presets of the ARI table, e.g. a,b,c,d (none = no ARI)",
+    )
+    v = p.add_argument_group("keypoint verification and navigation (docs/navigation.md)")
+    v.add_argument(
+        "--verify",
+        action="store_true",
+        default=None,
+        help="add methods-table rows re-ranked by ALIKED + LightGlue verification and the "
+        "keypoints-only baseline, on a subset of the queries (slow: seconds per query)",
+    )
+    v.add_argument(
+        "--verify-rows",
+        type=_csv,
+        default=None,
+        help="which verification rows: simview,pretrained,keypoints (default all three)",
+    )
+    v.add_argument(
+        "--verify-queries-per-instance",
+        type=int,
+        default=None,
+        help="queries per goal instance in the verification subset (default 2)",
+    )
+    v.add_argument("--verify-top", type=int, default=None, help="instances verified (N = 5)")
+    v.add_argument(
+        "--verify-views", type=int, default=None, help="crops matched per instance (M = 3)"
+    )
+    v.add_argument(
+        "--features",
+        choices=("aliked", "disk"),
+        default=None,
+        help="local features for verification (aliked)",
+    )
+    v.add_argument(
+        "--navigate",
+        action="store_true",
+        default=None,
+        help="InstanceImageNav episodes and navigation (SR, SPL) for every model; with "
+        "--verify also SimView + verification",
+    )
+    v.add_argument(
+        "--nav-per-instance", type=int, default=None, help="episodes per goal instance (3)"
+    )
+    v.add_argument("--nav-seed", type=int, default=None, help="seed of the episodes (0)")
+    v.add_argument(
+        "--nav-figures",
+        type=int,
+        default=None,
+        help="episode maps per method and home, of successes and of failures each (1)",
+    )
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    o: dict[str, Any] = {}
+    simple = {
+        "trials": "trials",
+        "queries_per_instance": "queries_per_instance",
+        "query_pool": "query_pool",
+        "query_seed": "query_seed",
+        "finetune_seed": "finetune_seed",
+        "epochs": "epochs",
+        "spacing": "explore_spacing",
+        "headings": "explore_headings",
+        "size": "explore_size",
+        "presets": "ari_presets",
+        "verify": "verify",
+        "verify_rows": "verify_rows",
+        "verify_queries_per_instance": "verify_queries_per_instance",
+        "verify_top": "verify_top",
+        "verify_views": "verify_views",
+        "features": "verify_features",
+        "navigate": "navigate",
+        "nav_per_instance": "nav_per_instance",
+        "nav_seed": "nav_seed",
+        "nav_figures": "nav_figures",
+    }
+    for a, f in simple.items():
+        v = getattr(args, a, None)
+        if v is not None:
+            o[f] = v
+    if getattr(args, "finetune_runs", None) is not None:
+        o["finetune_runs"] = None if args.finetune_runs == 0 else args.finetune_runs
+    if getattr(args, "max_per_instance", None) is not None:
+        o["max_per_instance"] = None if args.max_per_instance == 0 else args.max_per_instance
+    if "ari_presets" in o and not o["ari_presets"]:
+        o["ari_pretrained"] = False
+    return o
+
+
+def _print_outcome(outcome: Any, started: float) -> None:
+    from simview.eval.report import markdown_tables
+
+    md = markdown_tables(outcome.results)
+    first = md.split("\n### ")[0]
+    print()
+    print(first.strip())
+    print()
+    print(f"report:  {outcome.paths['report']}")
+    print(f"results: {outcome.paths['results']}")
+    print(f"tables:  {outcome.paths['tables']}")
+    print(
+        f"done in {time.perf_counter() - started:.0f} s (stage timings: {outcome.paths['timings']})"
+    )
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from simview.eval.pipeline import EvalConfig, evaluate, paper_config
+
+    t0 = time.perf_counter()
+    o = _overrides(args)
+    if args.encoders is not None:
+        o["encoders"] = args.encoders
+    if args.backbones is not None:
+        o["finetune_backbones"] = args.backbones
+    if args.finetune is not None:
+        o["finetune_preset"] = None if args.finetune.lower() == "none" else args.finetune.lower()
+    if o.get("finetune_preset"):
+        from simview.train.presets import get_preset
+
+        get_preset(o["finetune_preset"])
+    try:
+        cfg = paper_config(**o) if args.paper else EvalConfig(**o)
+    except TypeError as e:  # pragma: no cover - a programming error in the mapping above
+        raise SimViewError(f"bad settings: {e}") from None
+    outcome = evaluate(args.homes, args.out, cfg, overwrite=args.overwrite, progress=_say)
+    _print_outcome(outcome, t0)
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from simview.eval.demo import run_demo
+    from simview.eval.pipeline import demo_config
+
+    t0 = time.perf_counter()
+    cfg = demo_config(**_overrides(args))
+    outcome = run_demo(args.out, seeds=args.seeds, cfg=cfg, overwrite=args.overwrite, progress=_say)
+    _print_outcome(outcome, t0)
+    return 0
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must look like 0,1,2, got {text!r}") from None
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add this stage's subcommands."""
+    p = sub.add_parser(
+        "evaluate",
+        help="the paper's evaluation: mAP over trials, error analysis, ARI, figures, report",
+        description="Explore, render queries, register, fine-tune and retrieve on each home "
+        "(reusing up-to-date outputs under REPORT_DIR/work), then write report.html, "
+        "results.json and tables.md. --verify adds keypoint-verification rows, --navigate the "
+        "InstanceImageNav table (SR, SPL) and episode maps.",
+    )
+    p.add_argument(
+        "--homes",
+        nargs="+",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="scene directories (HM3D layout) or work directories (explore/ + queries/)",
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="REPORT_DIR")
+    p.add_argument(
+        "--encoders",
+        type=_csv,
+        default=None,
+        help="comma-separated encoders (default: every registered encoder; missing weights "
+        "give a row naming the file); simview:PATH evaluates a given checkpoint",
+    )
+    p.add_argument(
+        "--finetune",
+        default=None,
+        metavar="PRESET",
+        help="SimView preset fine-tuned from each backbone (default b; none = no fine-tuning)",
+    )
+    p.add_argument(
+        "--backbones",
+        type=_csv,
+        default=None,
+        help="backbones to fine-tune (default: every encoder run with weights present)",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace an existing report")
+    p.add_argument(
+        "--paper",
+        action="store_true",
+        help="the paper's settings: full exploration, 100 epochs, one fine-tune per trial, "
+        "ARI of presets a-d (hours on a CPU)",
+    )
+    _add_settings(p)
+    p.set_defaults(func=_cmd_evaluate)
+
+    d = sub.add_parser(
+        "demo",
+        help="the main job: generate 3 homes, explore, fine-tune SimView, evaluate, report",
+        description="Generate the default homes (seeds 0,1,2), explore them, render query "
+        "pools, register with effnet-lite0, fine-tune SimView (preset b), evaluate over 10 "
+        "trials and write the report. About 40 minutes on a 2-core CPU; re-running reuses "
+        "finished stages. --navigate (a few minutes more) and --verify (about an hour more on "
+        "2 cores) add the issue-8 tables.",
+    )
+    d.add_argument("--out", type=Path, required=True, metavar="DIR")
+    d.add_argument("--seeds", type=_seeds, default=(0, 1, 2), help="home seeds (default 0,1,2)")
+    d.add_argument(
+        "--overwrite", action="store_true", help="use a non-empty directory that is not a demo's"
+    )
+    _add_settings(d)
+    d.set_defaults(func=_cmd_demo)

@@ -1,9 +1,199 @@
-"""CLI for the memory stage."""
+"""CLI for the memory stage: ``simview register`` and ``simview query``."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from simview.errors import SimViewError
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add this stage's subcommands."""
+    p = sub.add_parser(
+        "register",
+        help="embed observation crops into an instance memory",
+        description="Embed every crop of one or more observation directories (same scene) and "
+        "store the vectors per instance in MEM_DIR (written atomically).",
+    )
+    p.add_argument("obs_dirs", nargs="+", type=Path, metavar="OBS_DIR")
+    p.add_argument("--out", required=True, type=Path, metavar="MEM_DIR", help="memory directory")
+    p.add_argument(
+        "--encoder",
+        default=None,
+        help="encoder spec (default effnet-lite0; with --append the memory's own)",
+    )
+    p.add_argument("--weights", type=Path, default=None, help="weights file for the encoder")
+    p.add_argument("--append", action="store_true", help="add to the memory in MEM_DIR")
+    p.add_argument("--overwrite", action="store_true", help="replace the memory in MEM_DIR")
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    p.add_argument("--dtype", choices=("float32", "float16"), default="float32")
+    p.set_defaults(func=_register)
+
+    q = sub.add_parser(
+        "query",
+        help="retrieve the instance shown in query images",
+        description="Embed each image with the memory's encoder (as recorded in its header), "
+        "rank the instances by max cosine similarity and place a navigation goal. With --verify "
+        "the top instances are re-ranked by keypoint matching (ALIKED + LightGlue + RANSAC): "
+        "score' = cosine + min(inliers, 50) / 50 (docs/navigation.md).",
+    )
+    q.add_argument("mem_dir", type=Path, metavar="MEM_DIR")
+    q.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
+    q.add_argument("--top-k", type=int, default=5, help="ranked instances to show")
+    q.add_argument("--json", action="store_true", help="one JSON object per image")
+    q.add_argument("--no-goal", action="store_true", help="skip navigation goals")
+    q.add_argument("--weights", type=Path, default=None, help="weights instead of the recorded")
+    q.add_argument("--batch-size", type=int, default=64)
+    q.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    v = q.add_argument_group("keypoint verification")
+    v.add_argument("--verify", action="store_true", help="re-rank by keypoint verification")
+    v.add_argument("--verify-top", type=int, default=5, help="instances verified (N = 5)")
+    v.add_argument("--verify-views", type=int, default=3, help="crops matched per instance (M = 3)")
+    v.add_argument("--verify-lambda", type=float, default=1.0, help="weight of the inlier term (1)")
+    v.add_argument("--verify-cap", type=int, default=50, help="inlier count that saturates (50)")
+    v.add_argument("--features", choices=("aliked", "disk"), default="aliked")
+    v.add_argument("--device", default="cpu", help="torch device for matching (cpu)")
+    q.set_defaults(func=_query)
+
+
+def _register(args: argparse.Namespace) -> int:
+    from simview.memory import encoding
+    from simview.memory.store import Memory
+
+    if args.batch_size < 1:
+        raise SimViewError(f"--batch-size must be >= 1, got {args.batch_size}")
+    out = args.out.expanduser().resolve()
+    exists = (out / "header.json").is_file()
+    if exists and not (args.append or args.overwrite):
+        raise SimViewError(
+            f"{out} already holds a memory; pass --append to add observations or --overwrite"
+        )
+    if args.append and args.overwrite:
+        raise SimViewError("--append and --overwrite exclude each other")
+    kw = {"batch_size": args.batch_size, "precision": args.precision, "progress": True}
+    if args.append and exists:
+        old = Memory.load(out)
+        spec = args.encoder or old.header.encoder_spec
+        weights = args.weights
+        if weights is None and args.encoder is None and old.header.weights:
+            weights = Path(old.header.weights)
+        enc = encoding.build_encoder(spec, weights=weights)
+        mem = old.append(args.obs_dirs, enc, **kw)  # type: ignore[arg-type]
+    else:
+        spec = args.encoder or "effnet-lite0"
+        enc = encoding.build_encoder(spec, weights=args.weights)
+        mem = Memory.build(
+            args.obs_dirs,
+            enc,
+            encoder_spec=spec,
+            weights=args.weights,
+            dtype=args.dtype,
+            **kw,  # type: ignore[arg-type]
+        )
+    path = mem.save(out)
+    h = mem.header
+    print(
+        f"{path}: {h.count} vectors of {h.n_instances} instances "
+        f"({h.encoder}, d={h.dim}, {h.dtype}, {len(h.sources)} source(s))"
+    )
+    return 0
+
+
+def _fmt(v: tuple[float, float, float] | None) -> str:
+    return "-" if v is None else "(" + ", ".join(f"{c:.2f}" for c in v) + ")"
+
+
+def _scores(r: Any) -> str:
+    """``score S`` of a ranked instance; with its cosine and inliers once verified."""
+    from simview.verify.rerank import VerifiedInstance
+
+    if not isinstance(r, VerifiedInstance):
+        return f"score {r.score:.4f}"
+    if r.inliers < 0:
+        return f"score {r.score:.4f} (cosine, not verified)"
+    return f"score {r.score:.4f} (cosine {r.cosine:.4f}, {r.inliers} inliers)"
+
+
+def _json_entry(r: Any) -> dict[str, Any]:
+    """One ranked instance as JSON; verified rankings add ``cosine`` and ``inliers``."""
+    from simview.verify.rerank import VerifiedInstance
+
+    d: dict[str, Any] = {
+        "instance_id": r.instance_id,
+        "category": r.category,
+        "score": round(r.score, 6),
+        "obs_id": r.obs_id,
+        "crop": r.crop,
+    }
+    if isinstance(r, VerifiedInstance):
+        d["cosine"] = round(r.cosine, 6)
+        d["inliers"] = None if r.inliers < 0 else r.inliers
+    return d
+
+
+def _query(args: argparse.Namespace) -> int:
+    from simview.memory.query import answer_queries
+    from simview.memory.store import Memory
+
+    if args.top_k < 1:
+        raise SimViewError(f"--top-k must be >= 1, got {args.top_k}")
+    verify = matcher = None
+    if args.verify:
+        from simview.verify.keypoints import KeypointConfig, KeypointMatcher
+        from simview.verify.rerank import VerifyConfig
+
+        verify = VerifyConfig(
+            top_n=args.verify_top,
+            per_instance=args.verify_views,
+            lam=args.verify_lambda,
+            cap=args.verify_cap,
+        )
+        matcher = KeypointMatcher(KeypointConfig(features=args.features, device=args.device))
+    mem = Memory.load(args.mem_dir)
+    answers, note = answer_queries(
+        mem,
+        args.images,
+        weights=args.weights,
+        top_k=args.top_k,
+        n_instances=args.top_k,
+        goals=not args.no_goal,
+        batch_size=args.batch_size,
+        precision=args.precision,
+        verify=verify,
+        matcher=matcher,
+    )
+    lines = []
+    for a in answers:
+        best = a.ranking.best
+        ranked: tuple[Any, ...] = a.ranking.instances
+        if args.json:
+            obj: dict[str, Any] = {
+                "image": a.image,
+                "instance_id": best.instance_id,
+                "category": best.category,
+                "score": round(best.score, 6),
+                "position": None if best.position is None else list(best.position),
+                "goal": None if a.goal is None else list(a.goal),
+                "seconds": round(a.seconds, 6),
+                "ranking": [_json_entry(r) for r in ranked],
+            }
+            if a.verified:
+                obj["verified"] = True
+            lines.append(json.dumps(obj))
+        else:
+            lines.append(
+                f"{a.image}: instance {best.instance_id} ({best.category}) {_scores(best)} "
+                f"position {_fmt(best.position)} goal {_fmt(a.goal)} "
+                f"({a.seconds * 1000:.0f} ms)"
+            )
+            for rank, r in enumerate(ranked[1:], start=2):
+                lines.append(f"  {rank}. instance {r.instance_id} ({r.category}) {_scores(r)}")
+    if note and not args.no_goal:
+        print(f"simview query: note: {note}", file=sys.stderr)
+    print("\n".join(lines))
+    return 0

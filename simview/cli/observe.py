@@ -1,9 +1,208 @@
-"""CLI for the observe stage."""
+"""CLI for the observe stage: ``simview explore`` and ``simview queries``."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+from simview.cli.common import parse_size
+
+_SCENE_HELP = (
+    "scene directory (NAME.glb + NAME.semantic.glb + NAME.semantic.txt), or home:SEED for the "
+    "procedural home generate_home(SEED)"
+)
+
+
+def load_scene_spec(spec: str) -> tuple[object, Path | None]:
+    """Load ``home:SEED`` (procedural) or a scene path; returns (scene, directory or None)."""
+    from simview.errors import SimViewError
+
+    if spec.startswith("home:"):
+        from simview.scene.generate import generate_home
+
+        try:
+            seed = int(spec.split(":", 1)[1])
+        except ValueError:
+            raise SimViewError(f"scene {spec!r}: expected home:SEED with an integer seed") from None
+        return generate_home(seed), None
+    from simview.scene.hm3d_io import load_scene
+
+    p = Path(spec)
+    if not p.exists():
+        raise SimViewError(f"scene {p} does not exist; pass a scene directory or home:SEED")
+    return load_scene(p), (p if p.is_dir() else p.parent)
+
+
+def _csv(text: str) -> tuple[str, ...]:
+    return tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", metavar="SCENE_DIR", help=_SCENE_HELP)
+    p.add_argument("--out", required=True, help="output directory (must be empty)")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace a previous run's outputs in --out"
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument(
+        "--min-area", type=int, default=400, help="min mask area in pixels (default 400)"
+    )
+    p.add_argument(
+        "--min-side", type=int, default=24, help="min shorter box side in pixels (default 24)"
+    )
+    p.add_argument(
+        "--skip-categories",
+        type=_csv,
+        default=("wall", "floor", "ceiling", "door", "unknown"),
+        help="comma list of categories never cropped (default wall,floor,ceiling,door,unknown)",
+    )
+    p.add_argument(
+        "--cell", type=float, default=0.05, help="free-space cell in metres (default 0.05)"
+    )
+    p.add_argument(
+        "--robot-radius", type=float, default=0.18, help="robot radius in metres (default 0.18)"
+    )
+    p.add_argument(
+        "--robot-height", type=float, default=1.41, help="robot height in metres (default 1.41)"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add this stage's subcommands."""
+    p = sub.add_parser(
+        "explore",
+        help="free-space map, exploration points, ray-traced crops -> observation directory",
+        description="Explore a scene on a grid over free space and crop every visible instance.",
+    )
+    _add_common(p)
+    p.add_argument(
+        "--spacing", type=float, default=0.30, help="point spacing in metres (default 0.30)"
+    )
+    p.add_argument(
+        "--camera-height", type=float, default=1.31, help="camera height above the floor, m (1.31)"
+    )
+    p.add_argument("--headings", type=int, default=12, help="yaw angles per point (default 12)")
+    p.add_argument(
+        "--pitch", type=float, nargs="+", default=[0.0], help="pitch angles in degrees (default 0)"
+    )
+    p.add_argument(
+        "--hfov", type=float, default=79.0, help="horizontal field of view, degrees (default 79)"
+    )
+    p.add_argument(
+        "--size", type=parse_size, default=(640, 480), help="WIDTHxHEIGHT (default 640x480)"
+    )
+    p.add_argument(
+        "--max-points", type=int, default=None, help="visit a seeded random subset of N points"
+    )
+    p.set_defaults(func=_explore)
+
+    q = sub.add_parser(
+        "queries",
+        help="InstanceImageNav-style goal images of every goal-category instance",
+        description="Render K goal images per goal-category instance (512x512, HFOV 60-120).",
+    )
+    _add_common(q)
+    q.add_argument(
+        "--per-instance", type=int, default=10, help="goal images per instance (default 10)"
+    )
+    q.add_argument(
+        "--obs", default=None, help="observation directory: use its free space and camera points"
+    )
+    q.add_argument(
+        "--spacing", type=float, default=0.30, help="exploration grid to avoid without --obs (0.30)"
+    )
+    q.add_argument("--size", type=int, default=512, help="goal image side in pixels (default 512)")
+    q.add_argument(
+        "--max-attempts", type=int, default=400, help="candidate views per instance at most (400)"
+    )
+    from simview.cli.data import add_iin_argument
+
+    add_iin_argument(q)  # --from-iin EPISODES.json.gz and --up y|z
+    q.set_defaults(func=_queries)
+
+
+def _fs_and_crops(args: argparse.Namespace) -> tuple[object, object]:
+    from simview.observe.crops import CropConfig
+    from simview.observe.freespace import FreeSpaceConfig
+
+    fs = FreeSpaceConfig(
+        cell=args.cell, robot_radius=args.robot_radius, robot_height=args.robot_height
+    )
+    cr = CropConfig(
+        skip_categories=args.skip_categories, min_area=args.min_area, min_side=args.min_side
+    )
+    return fs, cr
+
+
+def _explore(args: argparse.Namespace) -> int:
+    from simview.observe.explore import ExploreConfig, explore
+    from simview.observe.table import prepare_out_dir
+
+    fs_cfg, crop_cfg = _fs_and_crops(args)
+    cfg = ExploreConfig(
+        spacing=args.spacing,
+        camera_height=args.camera_height,
+        headings=args.headings,
+        pitches=tuple(args.pitch),
+        hfov=args.hfov,
+        width=args.size[0],
+        height=args.size[1],
+        max_points=args.max_points,
+        seed=args.seed,
+        workers=args.workers,
+        free_space=fs_cfg,  # type: ignore[arg-type]
+        crops=crop_cfg,  # type: ignore[arg-type]
+    )
+    prepare_out_dir(args.out, overwrite=args.overwrite)  # fail fast, before loading the scene
+    scene, scene_dir = load_scene_spec(args.scene)
+    res = explore(
+        scene,  # type: ignore[arg-type]
+        args.out,
+        cfg,
+        scene_dir=scene_dir,
+        overwrite=True,
+        progress=not args.no_progress,
+    )
+    print(res.line())
+    return 0
+
+
+def _queries(args: argparse.Namespace) -> int:
+    if args.from_iin is not None:
+        from simview.cli.data import run_iin
+
+        return run_iin(args)
+    from simview.observe.queries import QueryConfig, make_queries
+    from simview.observe.table import prepare_out_dir
+
+    fs_cfg, crop_cfg = _fs_and_crops(args)
+    cfg = QueryConfig(
+        per_instance=args.per_instance,
+        seed=args.seed,
+        size=args.size,
+        max_attempts=args.max_attempts,
+        workers=args.workers,
+        spacing=args.spacing,
+        free_space=fs_cfg,  # type: ignore[arg-type]
+        crops=crop_cfg,  # type: ignore[arg-type]
+    )
+    prepare_out_dir(args.out, overwrite=args.overwrite)
+    scene, scene_dir = load_scene_spec(args.scene)
+    s = make_queries(
+        scene,  # type: ignore[arg-type]
+        args.out,
+        cfg,
+        scene_dir=scene_dir,
+        obs_dir=args.obs,
+        overwrite=True,
+        progress=not args.no_progress,
+    )
+    short = s["shortfall"]
+    print(
+        f"{s['queries']} queries for {s['instances']} instances in {s['seconds']:.1f} s; "
+        f"{len(short)} instances got fewer than {s['per_instance']} "  # type: ignore[arg-type]
+        f"(see summary.json) -> {args.out}"
+    )
+    return 0

@@ -1,9 +1,219 @@
-"""CLI for the scene stage."""
+"""CLI for the scene stage: ``simview scene generate | info | render``."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from simview.cli.common import parse_size, parse_vec3, positive
+from simview.errors import SimViewError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from simview.render import Camera, Frame, Pose
+    from simview.scene.types import Scene
+
+#: A view is refused when more than this share of its pixels is empty, too near or back-facing.
+MAX_BAD_SHARE = 0.5
+#: Depth (metres) under which a pixel counts as "inside geometry".
+NEAR_M = 0.05
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add this stage's subcommands."""
+    p = sub.add_parser("scene", help="generate, inspect and render HM3D-layout scenes")
+    ss = p.add_subparsers(dest="scene_command", metavar="SUBCOMMAND")
+
+    g = ss.add_parser("generate", help="write a procedural home in the HM3D layout")
+    g.add_argument("--seed", type=int, default=0, help="random seed (same seed, same files)")
+    g.add_argument("--out", type=Path, required=True, help="output directory")
+    g.add_argument("--name", default=None, help="scene name (default: the generator's)")
+    g.set_defaults(func=_generate)
+
+    i = ss.add_parser("info", help="instances per category, floor area, triangles, bounds")
+    i.add_argument("scene", type=Path, help="scene directory or one of its files")
+    i.add_argument("--up", choices=("y", "z"), default="y", help="up axis of the files (HM3D: z)")
+    i.set_defaults(func=_info)
+
+    r = ss.add_parser("render", help="ray-trace one view to PNG (RGB, depth, instances)")
+    r.add_argument("scene", type=Path, help="scene directory or one of its files")
+    r.add_argument(
+        "--position", type=parse_vec3, required=True, help="camera X,Y,Z in metres (y up)"
+    )
+    r.add_argument(
+        "--yaw", type=float, required=True, help="degrees; 0 looks along -z, 90 along -x"
+    )
+    r.add_argument("--pitch", type=float, default=0.0, help="degrees, positive looks up")
+    r.add_argument("--hfov", type=float, default=79.0, help="horizontal field of view in degrees")
+    r.add_argument("--size", type=parse_size, default=(640, 480), help="WIDTHxHEIGHT")
+    r.add_argument("--out", type=Path, required=True, help="RGB image path (.png)")
+    r.add_argument("--depth", type=Path, default=None, help="16-bit PNG of z-depth in millimetres")
+    r.add_argument("--instances", type=Path, default=None, help="PNG of instance colours")
+    r.add_argument("--no-shading", action="store_true", help="albedo only, no Lambert shading")
+    r.add_argument("--up", choices=("y", "z"), default="y", help="up axis of the files (HM3D: z)")
+    r.add_argument("--no-check", action="store_true", help="skip the inside-geometry check")
+    r.set_defaults(func=_render)
+
+    im = ss.add_parser("import", help="convert a scan from another format to the HM3D layout")
+    isub = im.add_subparsers(dest="import_format", metavar="FORMAT", required=True)
+    from simview.cli.data import add_scannet_parser
+
+    add_scannet_parser(isub)
+
+    p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
+
+
+def _generate(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from simview.scene.generate import generate_home
+    from simview.scene.hm3d_io import write_scene
+
+    scene = generate_home(args.seed)
+    if args.name:
+        scene = dataclasses.replace(scene, name=args.name)
+    out = write_scene(scene, args.out)
+    print(
+        f"wrote {scene.name} ({len(scene.faces)} triangles, "
+        f"{len(scene.instances)} instances) to {out}"
+    )
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    from simview.scene.hm3d_io import load_scene, summarize_scene
+
+    scene = load_scene(args.scene, up=args.up)
+    s = summarize_scene(scene)
+    lo, hi = s.bounds_min, s.bounds_max
+    print(f"scene      {scene.name}")
+    print(
+        f"triangles  {s.triangles}  (vertices {s.vertices}, materials {s.materials}, "
+        f"textured {s.textured})"
+    )
+    print(
+        f"bounds     min ({lo[0]:.2f}, {lo[1]:.2f}, {lo[2]:.2f})  "
+        f"max ({hi[0]:.2f}, {hi[1]:.2f}, {hi[2]:.2f}) m"
+    )
+    print(f"floor area {s.floor_area_m2:.1f} m^2")
+    print(
+        f"instances  {sum(s.instances_per_category.values())}  "
+        f"(unknown-id triangles {s.unknown_triangles})"
+    )
+    width = max((len(c) for c in s.instances_per_category), default=8)
+    for cat, n in sorted(s.instances_per_category.items(), key=lambda kv: (-kv[1], kv[0])):
+        print(f"  {cat:<{width}}  {n}")
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    from simview.render import Camera, Pose, Renderer
+    from simview.scene.hm3d_io import load_scene
+
+    w, h = args.size
+    positive(args.hfov, "--hfov")
+    for what, path in (
+        ("--out", args.out),
+        ("--depth", args.depth),
+        ("--instances", args.instances),
+    ):
+        if path is not None and path.suffix.lower() != ".png":
+            raise SimViewError(f"{what} must be a .png path, got {path}")
+    cam = Camera(w, h, args.hfov)
+    scene = load_scene(args.scene, up=args.up)
+    pose = Pose.from_yaw_pitch(args.position, args.yaw, args.pitch)
+    _check_inside_bounds(scene, pose)
+    frame = Renderer(scene, shading=not args.no_shading).render(cam, pose)
+    if not args.no_check:
+        _check_view(scene, cam, pose, frame)
+    _save_png(args.out, frame.rgb)
+    if args.depth is not None:
+        _save_png(args.depth, _depth_mm(frame.depth))
+    if args.instances is not None:
+        _save_png(args.instances, _instance_colors(scene, frame.instance))
+    ids = {int(i) for i in frame.instance.reshape(-1)} - {0}
+    print(f"wrote {args.out} ({w}x{h}, {len(ids)} instances visible)")
+    return 0
+
+
+def _check_inside_bounds(scene: Scene, pose: Pose) -> None:
+    lo, hi = scene.bounds
+    p = pose.position
+    if any(not (lo[k] <= p[k] <= hi[k]) for k in range(3)):
+        raise SimViewError(
+            f"camera position ({p[0]:g}, {p[1]:g}, {p[2]:g}) is outside the scene bounds "
+            f"({lo[0]:.2f}..{hi[0]:.2f}, {lo[1]:.2f}..{hi[1]:.2f}, {lo[2]:.2f}..{hi[2]:.2f}); "
+            "`simview scene info` prints them"
+        )
+
+
+def _check_view(scene: Scene, cam: Camera, pose: Pose, frame: Frame) -> None:
+    """Refuse a view from inside a wall or object: mostly empty, nearer than 5 cm, or back faces."""
+    import numpy as np
+
+    from simview.render.camera import quat_to_matrix
+
+    face = frame.face.reshape(-1)
+    hit = face >= 0
+    bad = ~hit | (frame.depth.reshape(-1) < NEAR_M)
+    if hit.any():
+        tri = scene.vertices[scene.faces[face[hit]]].astype(np.float64)
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        dirs = cam.ray_directions().reshape(-1, 3)[hit] @ quat_to_matrix(pose.rotation).T
+        back = np.zeros_like(hit)
+        back[hit] = np.einsum("ij,ij->i", normal, dirs) > 0
+        bad |= back
+    share = float(bad.mean())
+    if share > MAX_BAD_SHARE:
+        p = pose.position
+        raise SimViewError(
+            f"pose ({p[0]:g}, {p[1]:g}, {p[2]:g}) looks inside geometry or out of the scene: "
+            f"{share:.0%} of pixels see nothing, are nearer than {NEAR_M * 100:.0f} cm or see the "
+            "inside of a surface; move the camera into free space (or pass --no-check)"
+        )
+
+
+def _depth_mm(depth: np.ndarray) -> np.ndarray:
+    """(H, W) uint16 millimetres (0 = no hit, saturates at 65.535 m)."""
+    import numpy as np
+
+    mm = np.where(np.isfinite(depth), np.round(depth * 1000.0), 0.0)
+    return np.clip(mm, 0, 65535).astype(np.uint16)
+
+
+def _instance_colors(scene: Scene, instance: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 instance colours of the semantic mesh (0 and unknown ids black)."""
+    import numpy as np
+
+    ids = np.array([0] + sorted(scene.instances), np.int64)
+    lut = np.zeros((len(ids), 3), np.uint8)
+    for k, iid in enumerate(ids[1:], start=1):
+        c = scene.instances[int(iid)].color
+        lut[k] = (int(c[0:2], 16), int(c[2:4], 16), int(c[4:6], 16))
+    pos = np.clip(np.searchsorted(ids, instance), 0, len(ids) - 1)
+    rgb = lut[pos]
+    rgb[ids[pos] != instance] = 0
+    return rgb
+
+
+def _save_png(path: Path, image: np.ndarray) -> None:
+    """Write a PNG atomically (uint16 (H, W) as 16-bit grey, uint8 (H, W, 3) as RGB)."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    from simview.scene.hm3d_io import atomic_write
+
+    buf = io.BytesIO()
+    if image.dtype == np.uint16:
+        Image.fromarray(image).save(buf, format="PNG")
+    else:
+        Image.fromarray(image.astype(np.uint8), "RGB").save(buf, format="PNG")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, buf.getvalue())
+    except OSError as e:
+        raise SimViewError(f"cannot write {path}: {e}") from None

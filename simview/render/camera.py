@@ -48,9 +48,7 @@ class Camera:
     def intrinsics(self) -> np.ndarray:
         """(3, 3) matrix K with the principal point at the image centre."""
         f = self.focal
-        return np.array(
-            [[f, 0.0, self.width / 2.0], [0.0, f, self.height / 2.0], [0.0, 0.0, 1.0]]
-        )
+        return np.array([[f, 0.0, self.width / 2.0], [0.0, f, self.height / 2.0], [0.0, 0.0, 1.0]])
 
     def ray_directions(self) -> np.ndarray:
         """(H, W, 3) float32 unit ray directions in camera coordinates through pixel centres."""
@@ -130,7 +128,10 @@ class Pose:
 
     @classmethod
     def from_yaw_pitch(
-        cls, position: tuple[float, float, float] | np.ndarray, yaw_deg: float, pitch_deg: float = 0.0
+        cls,
+        position: tuple[float, float, float] | np.ndarray,
+        yaw_deg: float,
+        pitch_deg: float = 0.0,
     ) -> Pose:
         """Pose from yaw about +y then pitch about the camera's x axis.
 
@@ -150,7 +151,9 @@ class Pose:
 
     @classmethod
     def look_at(
-        cls, position: tuple[float, float, float] | np.ndarray, target: tuple[float, float, float] | np.ndarray
+        cls,
+        position: tuple[float, float, float] | np.ndarray,
+        target: tuple[float, float, float] | np.ndarray,
     ) -> Pose:
         """Pose at ``position`` looking at ``target`` with no roll (camera x stays horizontal).
 
@@ -162,7 +165,9 @@ class Pose:
         n = np.linalg.norm(fwd)
         horiz = math.hypot(fwd[0], fwd[2])
         if n < 1e-9 or horiz < 1e-6 * n:
-            raise SimViewError("look_at target must differ from the position and not be straight up/down")
+            raise SimViewError(
+                "look_at target must differ from the position and not be straight up/down"
+            )
         yaw = math.degrees(math.atan2(-fwd[0], -fwd[2]))
         pitch = math.degrees(math.atan2(fwd[1], horiz))
         return cls.from_yaw_pitch(p, yaw, pitch)

@@ -53,6 +53,11 @@ class Frame:
 class Renderer:
     """Ray tracer for one scene: RGB (textures or vertex colours, Lambert + ambient), depth, ids.
 
+    Colour lookups go through per-face tables built once (material colour, texture slot,
+    the three vertices' UVs or colours), each padded with one trailing "miss" row so a face
+    index of -1 reads background values without masking; all textures live in one flat texel
+    array. A whole frame therefore costs a few gathers on top of the ray cast.
+
     Args:
         scene: the semantic map to render.
         shading: apply Lambert + ambient shading (two-sided) to the albedo.
@@ -70,21 +75,77 @@ class Renderer:
         verts = np.ascontiguousarray(scene.vertices, dtype=np.float32)
         faces = np.ascontiguousarray(scene.faces, dtype=np.int32)
         TriangleMesh(self._emb, verts, faces)
+        nf = len(faces)
         tri = scene.vertices[scene.faces].astype(np.float64)
         n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         self._face_normal = n.astype(np.float32)
-        # Shade factor per face (two-sided Lambert with one directional light).
+        # Shade factor per face (two-sided Lambert with one directional light); miss row 0.
         lam = np.abs(n @ LIGHT_DIR)
-        self._face_shade = (self.ambient + (1.0 - self.ambient) * lam).astype(np.float32)
-        self._face_instance = scene.face_instance.astype(np.int32)
-        self._mat_color = np.stack([m.color for m in scene.materials]).astype(np.uint8) if scene.materials else np.zeros((1, 3), np.uint8)
+        self._face_shade = np.append(self.ambient + (1.0 - self.ambient) * lam, 0.0).astype(
+            np.float32
+        )
+        # the same in 8.8 fixed point: rgb * shade == (rgb * s16 + 128) >> 8 to within 1 level
+        self._face_shade16 = np.round(self._face_shade * 256.0).astype(np.uint16)
+        self._face_instance = np.append(scene.face_instance.astype(np.int32), np.int32(0))
+        mats = scene.materials
+        mat_color = (
+            np.stack([m.color for m in mats]).astype(np.uint8)
+            if mats
+            else np.zeros((1, 3), np.uint8)
+        )
+        fm = scene.face_material
+        self._face_color = np.concatenate([mat_color[fm], np.zeros((1, 3), np.uint8)])
+        # Kind per face: 0 flat material colour (and misses), 1 textured, 2 vertex colours.
+        textured = np.array([m.texture is not None for m in mats], dtype=bool)
+        kind = np.zeros(nf + 1, np.uint8)
+        if scene.uvs is not None and textured.any():
+            kind[:nf][textured[fm]] = 1
+        if scene.vertex_colors is not None:
+            kind[:nf][(kind[:nf] == 0)] = 2
+        self._face_kind = kind
+        # Textured faces: [u0, v0, u1-u0, v1-v0, u2-u0, v2-v0, width, height] (float32) and
+        # the offset of their texture in one flat texel array (uint32 RGBA, row-major).
+        self._has_tex = bool((kind == 1).any())
+        if self._has_tex:
+            assert scene.uvs is not None
+            base = np.zeros(len(mats), np.int64)
+            size = np.ones((len(mats), 2), np.float32)
+            chunks, off = [], 0
+            for i, m in enumerate(mats):
+                if m.texture is None:
+                    continue
+                t = np.ascontiguousarray(m.texture[..., :3], dtype=np.uint8)
+                rgba = np.concatenate([t, np.full(t.shape[:2] + (1,), 255, np.uint8)], axis=2)
+                base[i], size[i] = off, (t.shape[1], t.shape[0])
+                chunks.append(rgba.reshape(-1).view(np.uint32))
+                off += t.shape[0] * t.shape[1]
+            self._texels = np.concatenate(chunks)
+            uv = scene.uvs[scene.faces].astype(np.float32)  # (F, 3, 2)
+            tab = np.zeros((nf + 1, 8), np.float32)
+            tab[:nf, 0:2] = uv[:, 0]
+            tab[:nf, 2:4] = uv[:, 1] - uv[:, 0]
+            tab[:nf, 4:6] = uv[:, 2] - uv[:, 0]
+            tab[:nf, 6:8] = size[fm]
+            self._tex_tab = tab
+            self._tex_base = np.append(base[fm], 0)
+            self._tex_w = np.append(size[fm, 0].astype(np.int64), 1)
+        self._has_vc = bool((kind == 2).any())
+        if self._has_vc:
+            assert scene.vertex_colors is not None
+            vc = scene.vertex_colors[scene.faces].astype(np.float32)  # (F, 3, 3)
+            vtab = np.zeros((nf + 1, 9), np.float32)
+            vtab[:nf, 0:3] = vc[:, 0]
+            vtab[:nf, 3:6] = vc[:, 1] - vc[:, 0]
+            vtab[:nf, 6:9] = vc[:, 2] - vc[:, 0]
+            self._vc_tab = vtab
+        self._rays: dict[Camera, tuple[np.ndarray, np.ndarray]] = {}
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
         """Cast rays.
 
         Args:
-            origins: (N, 3) ray origins in metres.
+            origins: (N, 3) ray origins in metres (or (1, 3), shared by all rays).
             directions: (N, 3) unit directions.
 
         Returns:
@@ -97,11 +158,22 @@ class Renderer:
         if len(o) == 1 and len(d) > 1:
             o = np.ascontiguousarray(np.broadcast_to(o, d.shape))
         r = self._emb.run(o, d, output=1)
-        face = r["primID"].astype(np.int32)
-        t = r["tfar"].astype(np.float32)
+        face = r["primID"].astype(np.int32, copy=False)
+        t = r["tfar"].astype(np.float32, copy=False)
         t[face < 0] = np.inf
-        bary = np.stack([r["u"], r["v"]], axis=1).astype(np.float32)
+        bary = np.stack([r["u"], r["v"]], axis=1).astype(np.float32, copy=False)
         return Hits(t=t, face=face, bary=bary)
+
+    def _camera_rays(self, cam: Camera) -> tuple[np.ndarray, np.ndarray]:
+        """Cached (H*W, 3) camera-frame ray directions and (H*W,) cosines to the optical axis."""
+        got = self._rays.get(cam)
+        if got is None:
+            d = np.ascontiguousarray(cam.ray_directions().reshape(-1, 3))
+            got = (d, np.ascontiguousarray(-d[:, 2]))
+            if len(self._rays) > 8:
+                self._rays.clear()
+            self._rays[cam] = got
+        return got
 
     def cast_camera(self, cam: Camera, pose: Pose) -> tuple[Hits, np.ndarray]:
         """Cast one ray per pixel.
@@ -110,57 +182,44 @@ class Renderer:
             (hits over H*W pixels in row-major order, (H*W,) float32 cosine between each ray and
             the optical axis, which turns ray distance into z-depth).
         """
-        dirs_cam = cam.ray_directions().reshape(-1, 3)
+        dirs_cam, cos = self._camera_rays(cam)
         rot = quat_to_matrix(pose.rotation).astype(np.float32)
-        dirs = dirs_cam @ rot.T
+        # (N, 3) @ (3, 3) without BLAS: multithreaded BLAS is slower than this on tiny inner dims
+        dirs = np.einsum("nj,ij->ni", dirs_cam, rot)
         hits = self.cast(np.asarray(pose.position, np.float32)[None, :], dirs)
-        return hits, -dirs_cam[:, 2]
+        return hits, cos
 
     def albedo(self, hits: Hits) -> np.ndarray:
         """(N, 3) uint8 surface colour at each hit (black where nothing was hit)."""
-        sc = self.scene
-        n = len(hits.face)
-        out = np.zeros((n, 3), np.uint8)
-        hit = np.nonzero(hits.face >= 0)[0]
-        if len(hit) == 0:
-            return out
-        f = hits.face[hit]
-        mat = sc.face_material[f]
-        out[hit] = self._mat_color[mat]
-        w1, w2 = hits.bary[hit, 0:1], hits.bary[hit, 1:2]
-        w0 = 1.0 - w1 - w2
-        tri = sc.faces[f]
-        textured = np.array([m.texture is not None for m in sc.materials], dtype=bool)
-        if sc.uvs is not None and textured.any():
-            tsel = textured[mat]
-            if tsel.any():
-                idx = np.nonzero(tsel)[0]
-                tf = tri[idx]
-                uv = (
-                    w0[idx] * sc.uvs[tf[:, 0]] + w1[idx] * sc.uvs[tf[:, 1]] + w2[idx] * sc.uvs[tf[:, 2]]
-                )
-                m_idx = mat[idx]
-                order = np.argsort(m_idx, kind="stable")
-                ms, starts = np.unique(m_idx[order], return_index=True)
-                ends = np.append(starts[1:], len(order))
-                for m, s, e in zip(ms, starts, ends, strict=True):
-                    sel = order[s:e]
-                    tex = sc.materials[int(m)].texture
-                    assert tex is not None
-                    th, tw = tex.shape[:2]
-                    u = np.mod(uv[sel, 0], 1.0)
-                    v = np.mod(uv[sel, 1], 1.0)
-                    col = np.minimum((u * tw).astype(np.int64), tw - 1)
-                    row = np.minimum((v * th).astype(np.int64), th - 1)
-                    out[hit[idx[sel]]] = tex[row, col, :3]
-        if sc.vertex_colors is not None:
-            vsel = ~textured[mat]
-            if vsel.any():
-                idx = np.nonzero(vsel)[0]
-                tf = tri[idx]
-                vc = sc.vertex_colors.astype(np.float32)
-                c = w0[idx] * vc[tf[:, 0]] + w1[idx] * vc[tf[:, 1]] + w2[idx] * vc[tf[:, 2]]
-                out[hit[idx]] = np.clip(c + 0.5, 0, 255).astype(np.uint8)
+        f = hits.face  # -1 (miss) reads the trailing miss row of every table
+        out = self._face_color[f]
+        kind = self._face_kind[f] if (self._has_tex or self._has_vc) else None
+        if self._has_tex:
+            assert kind is not None
+            sel = kind == 1
+            every = bool(sel.all())
+            idx = slice(None) if every else np.flatnonzero(sel)
+            ft = f if every else f[idx]
+            b = hits.bary if every else hits.bary[idx]
+            tab = self._tex_tab[ft]
+            w1, w2 = b[:, 0], b[:, 1]
+            u = tab[:, 0] + w1 * tab[:, 2] + w2 * tab[:, 4]
+            v = tab[:, 1] + w1 * tab[:, 3] + w2 * tab[:, 5]
+            u -= np.floor(u)  # repeat wrapping
+            v -= np.floor(v)
+            col = np.minimum(u * tab[:, 6], tab[:, 6] - 1).astype(np.int64)
+            row = np.minimum(v * tab[:, 7], tab[:, 7] - 1).astype(np.int64)
+            texel = self._texels[self._tex_base[ft] + row * self._tex_w[ft] + col]
+            out[idx] = texel.view(np.uint8).reshape(-1, 4)[:, :3]
+        if self._has_vc:
+            assert kind is not None
+            idx2 = np.flatnonzero(kind == 2)
+            if len(idx2):
+                vt = self._vc_tab[f[idx2]]
+                b = hits.bary[idx2]
+                w1, w2 = b[:, 0:1], b[:, 1:2]
+                c = vt[:, 0:3] + w1 * vt[:, 3:6] + w2 * vt[:, 6:9]
+                out[idx2] = np.clip(c + 0.5, 0, 255).astype(np.uint8)
         return out
 
     def render(self, cam: Camera, pose: Pose) -> Frame:
@@ -174,24 +233,16 @@ class Renderer:
         h, w = cam.height, cam.width
         rgb = self.albedo(hits)
         if self.shading:
-            hit = hits.face >= 0
-            shade = self._face_shade[hits.face[hit]]
-            rgb[hit] = np.clip(rgb[hit].astype(np.float32) * shade[:, None] + 0.5, 0, 255).astype(np.uint8)
-        inst = np.zeros(len(hits.face), np.int32)
-        hit = hits.face >= 0
-        inst[hit] = self._face_instance[hits.face[hit]]
-        depth = hits.t * cos
+            shade = self._face_shade16[hits.face]
+            rgb = ((rgb * shade[:, None] + 128) >> 8).astype(np.uint8)  # <= 255 * 256 + 128
         return Frame(
             rgb=rgb.reshape(h, w, 3),
-            depth=depth.reshape(h, w).astype(np.float32),
-            instance=inst.reshape(h, w),
+            depth=(hits.t * cos).reshape(h, w),
+            instance=self._face_instance[hits.face].reshape(h, w),
             face=hits.face.reshape(h, w),
         )
 
     def render_ids(self, cam: Camera, pose: Pose) -> np.ndarray:
         """(H, W) int32 instance ids only (no colour work)."""
         hits, _ = self.cast_camera(cam, pose)
-        inst = np.zeros(len(hits.face), np.int32)
-        hit = hits.face >= 0
-        inst[hit] = self._face_instance[hits.face[hit]]
-        return inst.reshape(cam.height, cam.width)
+        return self._face_instance[hits.face].reshape(cam.height, cam.width)

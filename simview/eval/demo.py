@@ -1,0 +1,123 @@
+"""``simview demo`` (``make demo``): the main job on the embedded default world.
+
+Generates the default procedural homes (seeds 0, 1, 2), then runs :func:`simview.eval.pipeline.
+evaluate` with :func:`~simview.eval.pipeline.demo_config` (explore, query pool, register with
+``effnet-lite0``, fine-tune SimView preset b, 10 trials, ARI, figures, report). Sized to finish
+within 40 minutes on a 2-core CPU; ``timings.json`` records every stage against its budget.
+Re-running on the same directory reuses every stage that is up to date.
+
+``simview demo --navigate`` adds InstanceImageNav episodes and navigation (SR, SPL) for the
+pretrained and SimView memories (about 50 s per home on the 2-core machine, so not in the default
+40-minute demo); ``--verify`` adds the keypoint-verification rows and SimView + verification
+navigation (tens of minutes: seconds per query on a CPU). Both reuse the demo's cached stages, so
+they can be run after a plain demo on the same directory.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from simview import __version__
+from simview.errors import SimViewError
+from simview.eval.cache import is_fresh, stage_key, write_stamp
+from simview.eval.pipeline import EvalConfig, EvalOutcome, Progress, Timings, demo_config, evaluate
+from simview.eval.report import write_atomic
+
+__all__ = ["DEMO_MARKER", "DEMO_SEEDS", "generate_homes", "run_demo"]
+
+#: Seeds of the demo's homes.
+DEMO_SEEDS = (0, 1, 2)
+#: File that marks a directory as a demo's own output (so a re-run may reuse it).
+DEMO_MARKER = "demo.json"
+
+
+def _scene_files(d: Path) -> list[Path]:
+    return sorted(p for p in d.glob("*") if p.is_file() and not p.name.startswith("."))
+
+
+def generate_homes(
+    out: Path, seeds: Sequence[int], timings: Timings, progress: Progress | None = None
+) -> list[Path]:
+    """Generate (or reuse) one procedural home per seed under ``out/homes/home-<seed>``.
+
+    Returns:
+        The scene directories, in seed order.
+    """
+    from simview.scene.generate import generate_home
+    from simview.scene.hm3d_io import write_scene
+
+    say = progress or (lambda s: None)
+    dirs = []
+    for seed in seeds:
+        d = out / "homes" / f"home-{seed}"
+        stamp = out / "homes" / f"home-{seed}.stamp.json"
+        key = stage_key({"seed": seed, "simview": __version__})
+        t0 = time.perf_counter()
+        if is_fresh(stamp, key, [d]) and any(d.glob("*.semantic.txt")):
+            timings.add(d.name, "generate", time.perf_counter() - t0, True)
+            say(f"[{d.name}] generate: reusing {d}")
+        else:
+            say(f"[{d.name}] generate (seed {seed}) ...")
+            scene = generate_home(seed)
+            write_scene(scene, d)
+            dt = time.perf_counter() - t0
+            write_stamp(stamp, key, {"seed": seed, "files": [p.name for p in _scene_files(d)]}, dt)
+            timings.add(d.name, "generate", dt, False)
+            say(f"[{d.name}] generate: {dt:.1f} s")
+        dirs.append(d)
+    return dirs
+
+
+def run_demo(
+    out_dir: Path,
+    *,
+    seeds: Sequence[int] = DEMO_SEEDS,
+    cfg: EvalConfig | None = None,
+    overwrite: bool = False,
+    progress: Progress | None = None,
+) -> EvalOutcome:
+    """Generate the default homes and evaluate them; write the report into ``out_dir``.
+
+    Args:
+        out_dir: demo directory (``homes/``, ``work/``, ``report.html``, ``results.json``, …).
+            An existing directory is reused when it is an earlier demo's (``demo.json``);
+            any other non-empty directory is refused unless ``overwrite``.
+        seeds: home seeds.
+        cfg: evaluation settings (default :func:`demo_config`).
+        overwrite: allow a non-empty directory that is not a demo's.
+        progress: called with one line per stage.
+
+    Raises:
+        SimViewError: a directory in the way, or a stage's own error.
+    """
+    out = Path(out_dir).expanduser().resolve()
+    if not seeds:
+        raise SimViewError("the demo needs at least one home seed")
+    if len(set(seeds)) != len(seeds):
+        raise SimViewError(f"--seeds lists a seed twice: {list(seeds)}")
+    ours = (out / DEMO_MARKER).is_file()
+    if out.exists() and not out.is_dir():
+        raise SimViewError(f"--out {out} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not (ours or overwrite):
+        raise SimViewError(
+            f"{out} exists and is not a demo directory; pass --overwrite or choose another --out"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = cfg or demo_config()
+    marker: dict[str, Any] = {"seeds": list(seeds), "simview_version": __version__}
+    write_atomic(out / DEMO_MARKER, json.dumps(marker) + "\n")
+    timings = Timings()
+    homes = generate_homes(out, seeds, timings, progress)
+    return evaluate(
+        homes,
+        out,
+        cfg,
+        overwrite=True,
+        progress=progress,
+        timings=timings,
+        extra_settings={"demo_seeds": list(seeds)},
+    )

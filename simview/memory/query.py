@@ -1,0 +1,223 @@
+"""Answer query images from a memory: embed, retrieve, and place a navigation goal.
+
+This is what ``simview query`` calls. The encoder is rebuilt from the memory's header
+(``encoder_spec`` and ``weights``), so a query is always embedded like the stored crops, and a
+rebuilt encoder whose weights hash differs is refused. With ``verify`` the global ranking is
+re-ranked by keypoint verification (:func:`simview.verify.rerank.verify_rankings`: ALIKED +
+LightGlue + RANSAC on the top-N instances' best M crops, score' = cos + λ·min(inliers, cap)/cap).
+
+Latency: each answer's ``seconds`` is the batch's embedding + retrieval wall-clock divided by the
+number of images, plus, when verifying, that image's own verification wall-clock.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from simview.errors import SimViewError
+from simview.memory import encoding
+from simview.memory.goal import navigation_goal
+from simview.memory.retrieve import Aggregate, Ranking, retrieve
+from simview.memory.store import Memory
+
+if TYPE_CHECKING:
+    from simview.verify.keypoints import Matcher
+    from simview.verify.rerank import VerifiedRanking, VerifyConfig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class QueryAnswer:
+    """The answer to one query image.
+
+    Attributes:
+        image: the query image path as given.
+        ranking: ranked instances and nearest observations (a
+            :class:`~simview.verify.rerank.VerifiedRanking` when verified: the same ``best``
+            and ``instances``, each with ``cosine`` and ``inliers``).
+        goal: (x, y, z) navigation goal in metres for the best instance, None when none was
+            found or goals were not computed.
+        seconds: wall-clock seconds spent on this query (see the module docstring; navigation
+            goals not included).
+    """
+
+    image: str
+    ranking: Ranking | VerifiedRanking
+    goal: tuple[float, float, float] | None
+    seconds: float = 0.0
+
+    @property
+    def verified(self) -> bool:
+        """Whether the ranking was re-ranked by keypoint verification."""
+        return not isinstance(self.ranking, Ranking)
+
+
+@dataclass
+class GoalContext:
+    """What goal placement needs: the scene, its free-space map and a renderer."""
+
+    scene: Any
+    free_space: Any
+    renderer: Any
+
+
+def check_images(images: Sequence[Path | str]) -> list[Path]:
+    """Check every query file is a readable image before any work is done.
+
+    Raises:
+        SimViewError: naming the first file that is missing or not a decodable image.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    out = []
+    for p in images:
+        path = Path(p).expanduser()
+        if not path.is_file():
+            raise SimViewError(f"query image {p} does not exist")
+        try:
+            with Image.open(path) as im:
+                im.load()
+        except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as e:
+            raise SimViewError(f"query file {p} is not a readable image ({e})") from None
+        out.append(path)
+    return out
+
+
+def memory_encoder(memory: Memory, weights: Path | None = None) -> Any:
+    """Rebuild the memory's encoder from its header and check it matches.
+
+    Args:
+        memory: the memory.
+        weights: a weights file to use instead of the one recorded in the header.
+
+    Raises:
+        SimViewError: when the weights are missing or their hash differs from the header's.
+    """
+    h = memory.header
+    w = weights
+    if w is None and h.weights is not None:
+        if Path(h.weights).is_file():
+            w = Path(h.weights)
+        else:
+            log.info("recorded weights %s are gone; using the default location", h.weights)
+    enc = encoding.build_encoder(h.encoder_spec, weights=w)
+    memory.check_encoder(enc)
+    return enc
+
+
+def goal_context(memory: Memory) -> tuple[GoalContext | None, str]:
+    """Load the scene and free-space map a memory's sources point to.
+
+    Returns:
+        (context, "") or (None, a one-line note why goals cannot be computed).
+    """
+    srcs = memory.header.sources
+    scene_dir = next((s.scene_dir for s in srcs if s.scene_dir), None)
+    fs_dir = next((s.free_space_dir for s in srcs if s.free_space_dir), None)
+    if scene_dir is None:
+        return None, "no scene directory recorded (e.g. imported data); goals skipped"
+    if not Path(scene_dir).exists():
+        return None, f"scene {scene_dir} is not available; goals skipped"
+    if fs_dir is None or not (Path(fs_dir) / "free_space.npy").is_file():
+        return None, "no free-space map recorded with the observations; goals skipped"
+    from simview.observe.freespace import FreeSpace
+    from simview.render import Renderer
+    from simview.scene.hm3d_io import load_scene
+
+    scene = load_scene(scene_dir)
+    return GoalContext(scene, FreeSpace.load(fs_dir), Renderer(scene, shading=False)), ""
+
+
+def answer_queries(
+    memory: Memory,
+    images: Sequence[Path | str],
+    *,
+    encoder: Any = None,
+    weights: Path | None = None,
+    top_k: int = 5,
+    n_instances: int | None = None,
+    aggregate: Aggregate = "max",
+    goals: bool = True,
+    batch_size: int = 64,
+    precision: str = "auto",
+    verify: VerifyConfig | None = None,
+    matcher: Matcher | None = None,
+) -> tuple[list[QueryAnswer], str]:
+    """Retrieve the instance for each query image and, optionally, its navigation goal.
+
+    Args:
+        memory: the instance memory.
+        images: query image paths (crops or whole photos, used as given).
+        encoder: the encoder to embed with (default: rebuilt from the memory's header).
+        weights: weights file for the rebuilt encoder (default: the header's, else the default
+            location).
+        top_k: nearest observations per query.
+        n_instances: ranked instances per query (None = all).
+        aggregate: ``"max"`` (paper) or ``"mean"``.
+        goals: compute navigation goals.
+        batch_size: images per forward pass.
+        precision: ``"auto"``, ``"fp32"`` or ``"bf16"``.
+        verify: re-rank each ranking's first ``verify.top_n`` instances by keypoint
+            verification (None = global ranking only). At least ``top_n`` instances are
+            retrieved for it; the answer keeps ``n_instances`` of them.
+        matcher: the keypoint matcher for ``verify`` (default: a new
+            :class:`~simview.verify.keypoints.KeypointMatcher`).
+
+    Returns:
+        (one answer per image, a note; the note is non-empty when goals were skipped).
+
+    Raises:
+        SimViewError: unreadable images, a mismatching encoder, or (with ``verify``) a memory
+            without crop files, before anything is computed.
+    """
+    import time
+
+    paths = check_images(images)
+    if verify is not None:
+        from simview.verify.rerank import check_memory_crops
+
+        check_memory_crops(memory)
+    if encoder is None:
+        encoder = memory_encoder(memory, weights)
+    else:
+        memory.check_encoder(encoder)
+    t0 = time.perf_counter()
+    q = encoding.embed(encoder, paths, batch_size=batch_size, precision=precision)
+    n_take = n_instances
+    if verify is not None and n_instances is not None:
+        n_take = max(n_instances, verify.top_n)
+    rankings: Sequence[Ranking | VerifiedRanking] = retrieve(
+        memory, q, top_k=top_k, aggregate=aggregate, n_instances=n_take, encoder=encoder
+    )
+    per = (time.perf_counter() - t0) / max(len(paths), 1)
+    seconds = [per] * len(paths)
+    if verify is not None:
+        from dataclasses import replace
+
+        from simview.verify.rerank import verify_rankings
+
+        ver = verify_rankings(memory, [str(p) for p in paths], q, rankings, verify, matcher)
+        seconds = [per + v.seconds for v in ver]
+        if n_instances is not None:
+            ver = [replace(v, instances=v.instances[:n_instances]) for v in ver]
+        rankings = ver
+    note = ""
+    ctx: GoalContext | None = None
+    if goals:
+        ctx, note = goal_context(memory)
+    cache: dict[int, tuple[float, float, float] | None] = {}
+    out = []
+    for img, r, sec in zip(images, rankings, seconds, strict=True):
+        goal = None
+        if ctx is not None:
+            iid = r.best.instance_id
+            if iid not in cache:
+                cache[iid] = navigation_goal(ctx.scene, ctx.free_space, iid, ctx.renderer)
+            goal = cache[iid]
+        out.append(QueryAnswer(str(img), r, goal, float(sec)))
+    return out, note

@@ -1,0 +1,1 @@
+"""Navigation on the free-space grid: shortest paths, episodes, success and SPL."""

@@ -1,0 +1,353 @@
+"""Explore a scene: grid points over free space, headings at each, crops (SimView §III-A-1/2).
+
+At each point on a grid over the free space the camera turns through the headings (and pitches)
+and every visible instance becomes a square crop.
+
+Frames are ordered by point (row-major over the grid: z, then x), then heading (yaw 0, 360/n, …;
+yaw 0 looks along -z, positive yaw turns left), then pitch. Crops are named
+``crops/{frame_id:06d}_{instance_id}.png``; rows are in frame order, then instance id, so the
+table is the same whatever the number of worker processes.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import multiprocessing as mp
+import os
+import time
+from collections import Counter
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from simview.errors import SimViewError
+from simview.observe.crops import CropConfig, crop_square, detect
+from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space
+from simview.observe.table import ObservationRecord, ObservationWriter, instances_json, write_png
+from simview.render.camera import Camera, Pose
+from simview.scene.types import GOAL_CATEGORIES, Scene
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ExploreConfig:
+    """Exploration parameters (defaults: SimView §III-A / InstanceImageNav v2 Stretch camera).
+
+    Attributes:
+        spacing: distance between exploration points in metres.
+        camera_height: camera height above the floor in metres.
+        headings: yaw angles per point, evenly spaced over 360°.
+        pitches: pitch angles in degrees (positive looks up).
+        hfov: horizontal field of view in degrees.
+        width: frame width in pixels.
+        height: frame height in pixels.
+        max_points: keep at most this many points (a seeded random subset), None for all.
+        seed: seed of that subset.
+        workers: worker processes (each with its own renderer); 1 renders in-process.
+        compress_level: PNG compression level for crops.
+        free_space: robot / grid parameters.
+        crops: crop filters.
+    """
+
+    spacing: float = 0.30
+    camera_height: float = 1.31
+    headings: int = 12
+    pitches: tuple[float, ...] = (0.0,)
+    hfov: float = 79.0
+    width: int = 640
+    height: int = 480
+    max_points: int | None = None
+    seed: int = 0
+    workers: int = 2
+    compress_level: int = 1
+    free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
+    crops: CropConfig = field(default_factory=CropConfig)
+
+    def __post_init__(self) -> None:
+        """Reject impossible settings with one clear line."""
+        if not self.spacing > 0:
+            raise SimViewError(f"--spacing must be > 0 metres, got {self.spacing}")
+        if not self.camera_height > 0:
+            raise SimViewError(f"--camera-height must be > 0 metres, got {self.camera_height}")
+        if self.headings < 1:
+            raise SimViewError(f"--headings must be >= 1, got {self.headings}")
+        if not self.pitches:
+            raise SimViewError("--pitch needs at least one angle")
+        if any(not -90.0 < p < 90.0 for p in self.pitches):
+            raise SimViewError(f"--pitch angles must be in (-90, 90) degrees, got {self.pitches}")
+        if self.max_points is not None and self.max_points < 1:
+            raise SimViewError(f"--max-points must be >= 1, got {self.max_points}")
+        if self.workers < 1:
+            raise SimViewError(f"--workers must be >= 1, got {self.workers}")
+        Camera(self.width, self.height, self.hfov)  # validates size and hfov
+
+
+@dataclass(frozen=True)
+class ExploreResult:
+    """What an exploration produced.
+
+    Attributes:
+        out_dir: the observation directory.
+        points: exploration points used.
+        frames: frames rendered.
+        crops: crops written.
+        instances_seen: distinct instances with at least one crop.
+        seconds: wall time.
+        summary: the ``summary.json`` document.
+    """
+
+    out_dir: Path
+    points: int
+    frames: int
+    crops: int
+    instances_seen: int
+    seconds: float
+    summary: dict[str, object]
+
+    def line(self) -> str:
+        """One-line human summary."""
+        s = self.summary
+        return (
+            f"explored {self.points} points, {self.frames} frames, {self.crops} crops of "
+            f"{self.instances_seen} instances in {self.seconds:.1f} s "
+            f"({s['frames_per_s']:.1f} frames/s, {s['crops_per_s']:.1f} crops/s) -> {self.out_dir}"
+        )
+
+
+def exploration_points(fs: FreeSpace, spacing: float) -> np.ndarray:
+    """Points of a square lattice with pitch ``spacing`` that fall in free cells.
+
+    The lattice is centred on the bounding box of the free region (so the leftover margin is
+    split evenly) and enumerated row-major: z ascending, then x ascending.
+
+    Args:
+        fs: free-space map.
+        spacing: lattice pitch in metres (> 0).
+
+    Returns:
+        (N, 2) float64 world (x, z) in metres.
+    """
+    if not spacing > 0:
+        raise SimViewError(f"--spacing must be > 0 metres, got {spacing}")
+    rows, cols = np.nonzero(fs.grid)
+    if len(rows) == 0:
+        return np.zeros((0, 2))
+    xmin = fs.origin_x + cols.min() * fs.cell
+    xmax = fs.origin_x + (cols.max() + 1) * fs.cell
+    zmin = fs.origin_z + rows.min() * fs.cell
+    zmax = fs.origin_z + (rows.max() + 1) * fs.cell
+    nx = int(math.floor((xmax - xmin) / spacing)) + 1
+    nz = int(math.floor((zmax - zmin) / spacing)) + 1
+    x0 = xmin + ((xmax - xmin) - (nx - 1) * spacing) / 2.0
+    z0 = zmin + ((zmax - zmin) - (nz - 1) * spacing) / 2.0
+    zz, xx = np.meshgrid(z0 + np.arange(nz) * spacing, x0 + np.arange(nx) * spacing, indexing="ij")
+    pts = np.stack([xx.ravel(), zz.ravel()], axis=1)
+    return pts[fs.is_free(pts[:, 0], pts[:, 1])]
+
+
+def select_points(n: int, max_points: int | None, seed: int) -> np.ndarray:
+    """Indices of the points to visit: all, or a seeded random subset kept in order."""
+    if max_points is None or max_points >= n:
+        return np.arange(n)
+    rng = np.random.default_rng(seed)
+    return np.sort(rng.choice(n, size=max_points, replace=False))
+
+
+@dataclass(frozen=True)
+class FrameTask:
+    """One frame to render: ids and pose."""
+
+    frame_id: int
+    point_id: int
+    pose: Pose
+
+
+def frame_tasks(
+    points: np.ndarray, point_ids: Sequence[int] | np.ndarray, floor_y: float, cfg: ExploreConfig
+) -> list[FrameTask]:
+    """Frames for the given points (order: point, heading, pitch)."""
+    tasks: list[FrameTask] = []
+    y = floor_y + cfg.camera_height
+    for pid in point_ids:
+        x, z = points[pid]
+        for h in range(cfg.headings):
+            yaw = 360.0 * h / cfg.headings
+            for pitch in cfg.pitches:
+                pose = Pose.from_yaw_pitch((float(x), y, float(z)), yaw, pitch)
+                tasks.append(FrameTask(len(tasks), int(pid), pose))
+    return tasks
+
+
+# ---- worker side -----------------------------------------------------------------------------
+
+_W: dict[str, object] = {}
+
+
+def _init_worker(scene: Scene, cfg: ExploreConfig, out_dir: Path) -> None:
+    from simview.render.raycast import Renderer
+
+    _W["renderer"] = Renderer(scene)
+    _W["cats"] = {i: ins.category for i, ins in scene.instances.items()}
+    _W["cfg"] = cfg
+    _W["cam"] = Camera(cfg.width, cfg.height, cfg.hfov)
+    _W["dir"] = out_dir
+
+
+def _do_frame(task: FrameTask) -> list[ObservationRecord]:
+    from simview.render.raycast import Renderer
+
+    r = _W["renderer"]
+    cfg = _W["cfg"]
+    cam = _W["cam"]
+    out_dir = _W["dir"]
+    assert isinstance(r, Renderer) and isinstance(cfg, ExploreConfig) and isinstance(cam, Camera)
+    assert isinstance(out_dir, Path)
+    frame = r.render(cam, task.pose)
+    recs = []
+    for det in detect(frame.instance, _W["cats"], cfg.crops):  # type: ignore[arg-type]
+        rel = f"crops/{task.frame_id:06d}_{det.instance_id}.png"
+        write_png(out_dir / rel, crop_square(frame.rgb, det.square), cfg.compress_level)
+        recs.append(
+            ObservationRecord(
+                instance_id=det.instance_id,
+                category=det.category,
+                frame_id=task.frame_id,
+                point_id=task.point_id,
+                position=task.pose.position,
+                rotation=task.pose.rotation,
+                hfov=cfg.hfov,
+                width=cfg.width,
+                height=cfg.height,
+                bbox=det.bbox,
+                mask_area=det.mask_area,
+                truncated=det.truncated,
+                crop=rel,
+            )
+        )
+    return recs
+
+
+def _run_frames(
+    scene: Scene, tasks: list[FrameTask], cfg: ExploreConfig, out_dir: Path
+) -> Iterator[list[ObservationRecord]]:
+    """Per-frame records in task order, from ``cfg.workers`` processes."""
+    if cfg.workers == 1 or len(tasks) < 2 * cfg.workers:
+        _init_worker(scene, cfg, out_dir)
+        try:
+            for t in tasks:
+                yield _do_frame(t)
+        finally:
+            _W.clear()
+        return
+    ctx = mp.get_context("fork")
+    chunk = max(1, min(8, len(tasks) // (cfg.workers * 8)))
+    with ctx.Pool(cfg.workers, initializer=_init_worker, initargs=(scene, cfg, out_dir)) as pool:
+        yield from pool.imap(_do_frame, tasks, chunksize=chunk)
+
+
+# ---- driver ----------------------------------------------------------------------------------
+
+
+def explore(
+    scene: Scene,
+    out_dir: str | os.PathLike[str],
+    cfg: ExploreConfig | None = None,
+    *,
+    scene_dir: str | os.PathLike[str] | None = None,
+    overwrite: bool = False,
+    progress: bool = False,
+    free_space: FreeSpace | None = None,
+) -> ExploreResult:
+    """Explore a scene and write an observation directory (see docs/contracts.md).
+
+    Args:
+        scene: semantic map (metres, y up).
+        out_dir: output directory; must be empty unless ``overwrite``.
+        cfg: exploration parameters.
+        scene_dir: where the scene was loaded from (recorded in instances/summary JSON).
+        overwrite: clear a previous run's outputs in ``out_dir``.
+        progress: show a tqdm progress bar.
+        free_space: a precomputed map (else computed with ``cfg.free_space``).
+
+    Returns:
+        :class:`ExploreResult`.
+
+    Raises:
+        SimViewError: no free space, no exploration point, bad output directory, no crop at all.
+    """
+    from tqdm import tqdm
+
+    cfg = cfg or ExploreConfig()
+    t0 = time.perf_counter()
+    writer = ObservationWriter(out_dir, overwrite=overwrite, compress_level=cfg.compress_level)
+    out = writer.dir
+    fs = free_space if free_space is not None else compute_free_space(scene, cfg.free_space)
+    t_fs = time.perf_counter() - t0
+    points = exploration_points(fs, cfg.spacing)
+    if len(points) == 0:
+        raise SimViewError(
+            f"no exploration point: the free region of {scene.name!r} ({fs.area_m2:.2f} m²) "
+            f"holds no point of a {cfg.spacing} m grid; use a smaller --spacing"
+        )
+    used = select_points(len(points), cfg.max_points, cfg.seed)
+    fs.save(out)
+    unused = np.setdiff1d(np.arange(len(points)), used)
+    fs.save_png(out / "free_space.png", points[used], extra_points=points[unused])
+    tasks = frame_tasks(points, used, fs.floor_y, cfg)
+    log.info("%d points, %d frames", len(used), len(tasks))
+    t1 = time.perf_counter()
+    bar = tqdm(total=len(tasks), unit="frame", desc="explore", disable=not progress, leave=False)
+    try:
+        for recs in _run_frames(scene, tasks, cfg, out):
+            writer.extend(recs)
+            bar.update(1)
+    finally:
+        bar.close()
+    t_render = time.perf_counter() - t1
+    recs_all = writer.records
+    if not recs_all:
+        raise SimViewError(
+            f"exploring {scene.name!r} gave no crop in {len(tasks)} frames: no instance passed "
+            f"min area {cfg.crops.min_area} px / min side {cfg.crops.min_side} px; lower them or "
+            "check the scene's instances"
+        )
+    per_cat = Counter(r.category for r in recs_all)
+    points_per_inst: dict[int, set[int]] = {}
+    for r in recs_all:
+        points_per_inst.setdefault(r.instance_id, set()).add(r.point_id)
+    goal_ids = scene.ids_of(list(GOAL_CATEGORIES))
+    seconds = time.perf_counter() - t0
+    summary: dict[str, object] = {
+        "scene": scene.name,
+        "scene_dir": str(Path(scene_dir).resolve()) if scene_dir is not None else None,
+        "points": int(len(used)),
+        "points_total": int(len(points)),
+        "frames": len(tasks),
+        "crops": len(recs_all),
+        "instances": len(scene.instances),
+        "instances_seen": len(points_per_inst),
+        "crops_per_category": dict(sorted(per_cat.items())),
+        "points_per_instance": {str(k): len(v) for k, v in sorted(points_per_inst.items())},
+        "goal_instances_unseen": [i for i in goal_ids if i not in points_per_inst],
+        "free_area_m2": round(fs.area_m2, 3),
+        "floor_y": fs.floor_y,
+        "seconds": round(seconds, 3),
+        "seconds_free_space": round(t_fs, 3),
+        "seconds_frames": round(t_render, 3),
+        "frames_per_s": round(len(tasks) / max(t_render, 1e-9), 3),
+        "crops_per_s": round(len(recs_all) / max(t_render, 1e-9), 3),
+        "config": _config_json(cfg),
+    }
+    writer.finish(instances=instances_json(scene, scene_dir), summary=summary)
+    return ExploreResult(
+        out, len(used), len(tasks), len(recs_all), len(points_per_inst), seconds, summary
+    )
+
+
+def _config_json(cfg: object) -> dict[str, object]:
+    d = asdict(cfg)  # type: ignore[call-overload]
+    return dict(d)
