@@ -6,6 +6,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from eval_helpers import TINY
 
 from simview.cli.main import main
 from simview.errors import SimViewError
@@ -19,22 +20,6 @@ from simview.eval.pipeline import (
     resolve_homes,
 )
 from simview.eval.report import fmt_mean_std
-
-TINY = dict(
-    encoders=("effnet-lite0", "dinov2-vitb14"),
-    trials=2,
-    queries_per_instance=2,
-    query_pool=3,
-    explore_spacing=1.2,
-    explore_headings=4,
-    explore_size=(160, 120),
-    epochs=1,
-    batch_size=4,
-    max_per_instance=4,
-    bank_size=1,
-    figure_queries=2,
-    ari_n_init=2,
-)
 
 
 def _cells(md: str, prefix: str) -> list[str]:

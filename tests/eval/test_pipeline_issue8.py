@@ -7,6 +7,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from eval_helpers import TINY as BASE
 from PIL import Image
 
 from simview.cli.main import main
@@ -17,23 +18,12 @@ from simview.eval.report import fmt_mean_std
 from simview.verify import keypoints
 from simview.verify.keypoints import Features, MatcherStats, PairResult
 
-TINY = dict(
-    encoders=("effnet-lite0",),
-    trials=2,
-    queries_per_instance=2,
-    query_pool=3,
-    explore_spacing=1.2,
-    explore_headings=4,
-    explore_size=(160, 120),
-    epochs=1,
-    batch_size=4,
-    max_per_instance=4,
-    bank_size=1,
-    figure_queries=2,
-    ari_n_init=2,
-    ari_presets=(),
-    ari_pretrained=False,
-)
+TINY = {
+    **BASE,
+    "encoders": ("effnet-lite0",),
+    "ari_presets": (),
+    "ari_pretrained": False,
+}
 ISSUE8 = dict(verify=True, navigate=True, verify_queries_per_instance=1, nav_per_instance=2)
 
 
