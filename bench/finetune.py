@@ -220,7 +220,10 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from simview.models import build_encoder
+    from simview.perf import tune_malloc
     from simview.train import FinetuneConfig, finetune
+
+    tune_malloc()  # as the simview command does
 
     work = args.work
     work.mkdir(parents=True, exist_ok=True)

@@ -47,6 +47,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from simview.perf import tune_malloc
+
+    tune_malloc()
     try:
         rc = args.func(args)
     except SimViewError as e:

@@ -181,23 +181,46 @@ class _EffHead(nn.Module):
         self.global_pool = net.global_pool
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.global_pool(self.bn2(self.conv_head(x)))
+        x = self.bn2(self.conv_head(x))
+        if x.requires_grad and x.is_contiguous(memory_format=torch.channels_last):
+            # The pool's backward hands bn2 (BN + ReLU6) a stride-0 gradient, and BatchNorm's
+            # backward on channels-last input with such a gradient takes a slow path (~45 ms
+            # of a 0.6 s training step at batch 32). Handing it a channels-last gradient avoids
+            # that; values are unchanged.
+            x.register_hook(_channels_last_grad)
+        return self.global_pool(x)
+
+
+def _channels_last_grad(g: torch.Tensor) -> torch.Tensor:
+    return g.contiguous(memory_format=torch.channels_last)
 
 
 class EffNetLiteEncoder(Encoder):
     """timm ``tf_efficientnet_lite0``, 1280-d features (global average pool after conv_head/bn2).
 
-    Freeze points: ``none``, ``stem`` (conv_stem + bn1), ``blocks0`` … ``blocks6`` (the seven
-    stages; ``blocksK`` freezes stem and stages 0..K). Default ``blocks4``, the equivalent of
-    ResNet's ``layer3``: stem + blocks[0..4] frozen (stride-16 features, 112 channels);
-    blocks[5], blocks[6], conv_head and bn2 trained.
+    Freeze points: ``none``, ``stem`` (conv_stem + bn1), then one per block: ``blocksI.J``
+    freezes through block J of stage I and ``blocksI`` through the whole stage I (seven stages,
+    ``blocks0`` … ``blocks6``). Default ``blocks5.2``, the equivalent of ResNet50's ``layer3``
+    by compute: freezing conv1 … layer3 freezes 80% of ResNet50's forward FLOPs, and stem,
+    stages 0–4 and the first three blocks of stage 5 are 81% of EfficientNet-Lite0's; the
+    trained rest (block 5.3, stage 6, conv_head + bn2) is, like layer4, all at stride 32.
+    ``blocks4`` (the stride-16 boundary, 63% of the FLOPs frozen) trains more and lifts mAP
+    more, at about twice the cached epoch time (docs/benchmarks.md).
     """
 
     def stages(self) -> list[tuple[str, nn.Module]]:
-        """See :meth:`Encoder.stages`."""
+        """See :meth:`Encoder.stages`: one entry per block.
+
+        Block j of stage i is ``blocksi.j``, except a stage's last block, which is ``blocksi``
+        (freezing through it freezes the whole stage), so ``blocks5.2`` freezes stem, stages
+        0–4 and the first three of stage 5's four blocks.
+        """
         n: Any = self.net
         out: list[tuple[str, nn.Module]] = [("stem", nn.Sequential(n.conv_stem, n.bn1))]
-        out += [(f"blocks{i}", b) for i, b in enumerate(n.blocks)]
+        for i, stage in enumerate(n.blocks):
+            blocks = list(stage)
+            out += [(f"blocks{i}.{j}", b) for j, b in enumerate(blocks[:-1])]
+            out.append((f"blocks{i}", blocks[-1]))
         out.append(("head", _EffHead(n)))
         return out
 
@@ -299,7 +322,7 @@ def effnet_lite0(*, weights: Path | None = None, load: bool = True) -> Encoder:
         dim=1280,
         preprocess=Preprocess(256, 224, HALF_MEAN, HALF_STD),
         weights_sha256=sha,
-        default_freeze="blocks4",
+        default_freeze="blocks5.2",
         extras=extras,
     )
 
