@@ -29,7 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--freeze-until",
         default=None,
-        help="last frozen stage for presets b/d (default: the encoder's; 'none' trains all)",
+        help="last frozen stage or block for presets b/d (default: the encoder's: layer3 for "
+        "ResNet50, blocks5.2 for effnet-lite0; 'none' trains all; an unknown name lists "
+        "the valid ones)",
     )
     p.add_argument("--epochs", type=int, default=100, help="epochs (default 100)")
     p.add_argument("--batch-size", type=int, default=32, help="pairs per step (default 32)")

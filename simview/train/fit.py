@@ -117,7 +117,7 @@ def _freeze_point(cfg: FinetuneConfig, encoder: Any) -> str:
     if not get_preset(cfg.preset).partial:
         return "none"
     point = cfg.freeze_until or encoder.default_freeze
-    allowed = tuple(encoder.freeze_points) + ("none",)
+    allowed = tuple(dict.fromkeys((*encoder.freeze_points, "none")))
     if point not in allowed:
         raise SimViewError(
             f"--freeze-until {point!r} is not a split point of {cfg.encoder}; "

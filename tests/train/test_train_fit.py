@@ -155,3 +155,14 @@ def test_bank_is_seeded_and_draws_distinct_entries(encoder_cls, obs_dir):
     assert not (v1 == v2).flatten(1).all(1).any()
     with pytest.raises(SimViewError, match="GiB"):
         build_bank(crops.images, frozen, aug, g=torch.Generator(), max_bytes=1000, **kw)
+
+
+def test_unknown_freeze_point_lists_each_valid_point_once(obs_dir, tmp_path):
+    from simview.models import build_encoder
+
+    enc = build_encoder("effnet-lite0", load=False)
+    with pytest.raises(SimViewError, match="not a split point") as e:
+        finetune(obs_dir, _cfg(freeze_until="blocks5.9"), tmp_path / "r", encoder=enc)
+    listed = str(e.value).split("choose one of ")[1].split(", ")
+    assert listed == list(enc.freeze_points)
+    assert "blocks5.2" in listed and listed.count("none") == 1
