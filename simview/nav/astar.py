@@ -84,9 +84,47 @@ def astar(
 def distance_field(free: np.ndarray, sources: list[tuple[int, int]]) -> np.ndarray:
     """Geodesic distance in cells from the nearest source to every cell (Dijkstra, same moves).
 
+    Runs SciPy's compiled Dijkstra on the grid graph (4 orthogonal edges of cost 1, diagonal
+    edges of cost √2 where both orthogonal neighbours are free); :func:`distance_field_reference`
+    is the plain-Python version it is tested against.
+
     Returns:
         (R, C) float64 distances; inf where unreachable or not free.
     """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    free = np.asarray(free, dtype=bool)
+    rows, cols = free.shape
+    dist = np.full(free.shape, np.inf)
+    src = [r * cols + c for r, c in sources if 0 <= r < rows and 0 <= c < cols and free[r, c]]
+    if not src:
+        return dist
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    heads, tails, weights = [], [], []
+    for dr, dc, w in _MOVES:
+        if dr < 0 or (dr == 0 and dc < 0):
+            continue  # each undirected edge once: moves (0, 1), (1, -1), (1, 0), (1, 1)
+        r0, r1 = 0, rows - dr
+        c0, c1 = max(0, -dc), cols - max(0, dc)
+        a = free[r0:r1, c0:c1]
+        b = free[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
+        ok = a & b
+        if dr and dc:  # no corner cutting: both orthogonal neighbours free
+            ok &= free[r0 + dr : r1 + dr, c0:c1] & free[r0:r1, c0 + dc : c1 + dc]
+        heads.append(idx[r0:r1, c0:c1][ok])
+        tails.append(idx[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok])
+        weights.append(np.full(int(ok.sum()), w))
+    u, v, w = np.concatenate(heads), np.concatenate(tails), np.concatenate(weights)
+    graph = coo_matrix((w, (u, v)), shape=(rows * cols, rows * cols)).tocsr()
+    d = dijkstra(graph, directed=False, indices=sorted(set(src)), min_only=True)
+    dist = d.reshape(rows, cols)
+    dist[~free] = np.inf
+    return dist
+
+
+def distance_field_reference(free: np.ndarray, sources: list[tuple[int, int]]) -> np.ndarray:
+    """Plain-Python Dijkstra with the same moves as :func:`astar` (reference for tests)."""
     rows, cols = free.shape
     dist = np.full(free.shape, np.inf)
     heap: list[tuple[float, int, int]] = []

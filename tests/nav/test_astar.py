@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from simview.nav.astar import astar, distance_field, path_length
+from simview.nav.astar import astar, distance_field, distance_field_reference, path_length
 from simview.nav.metrics import spl, summarise
 
 
@@ -68,3 +68,16 @@ def test_spl_hand_cases():
     assert spl(True, 5.0, 4.0) == 1.0  # shorter than shortest (goal region reached early)
     s = summarise([True, False], [0.5, 0.0], [0.4, 3.0])
     assert s["success"] == 0.5 and s["spl"] == 0.25 and math.isclose(s["final_distance"], 1.7)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 4))
+def test_distance_field_equals_python_dijkstra(seed, n_sources):
+    rng = np.random.default_rng(seed)
+    shape = tuple(int(v) for v in rng.integers(1, 16, 2))
+    free = rng.random(shape) > 0.35
+    sources = [tuple(int(v) for v in rng.integers(-1, max(shape) + 1, 2)) for _ in range(n_sources)]
+    got = distance_field(free, sources)
+    want = distance_field_reference(free, sources)
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+    np.testing.assert_allclose(got[np.isfinite(want)], want[np.isfinite(want)], atol=1e-9)
