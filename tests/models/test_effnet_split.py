@@ -31,7 +31,9 @@ def test_split_inside_a_stage_trains_exactly_the_later_blocks():
     enc = _enc()
     frozen, trainable = enc.split("blocks5.2")
     n = enc.net
-    want = {id(p) for m in (n.blocks[5][3], n.blocks[6], n.conv_head, n.bn2) for p in m.parameters()}
+    want = {
+        id(p) for m in (n.blocks[5][3], n.blocks[6], n.conv_head, n.bn2) for p in m.parameters()
+    }
     assert {id(p) for p in trainable.parameters()} == want
     assert id(n.blocks[5][2].conv_pw.weight) in {id(p) for p in frozen.parameters()}
     x = torch.randn(2, 3, 64, 64)
