@@ -115,8 +115,8 @@ def distance_field(free: np.ndarray, sources: list[tuple[int, int]]) -> np.ndarr
         heads.append(idx[r0:r1, c0:c1][ok])
         tails.append(idx[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok])
         weights.append(np.full(int(ok.sum()), w))
-    u, v, w = np.concatenate(heads), np.concatenate(tails), np.concatenate(weights)
-    graph = coo_matrix((w, (u, v)), shape=(rows * cols, rows * cols)).tocsr()
+    u, v, cost = np.concatenate(heads), np.concatenate(tails), np.concatenate(weights)
+    graph = coo_matrix((cost, (u, v)), shape=(rows * cols, rows * cols)).tocsr()
     d = dijkstra(graph, directed=False, indices=sorted(set(src)), min_only=True)
     dist = d.reshape(rows, cols)
     dist[~free] = np.inf
