@@ -23,7 +23,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from simview.errors import SimViewError
+from simview.io import atomic_path
 from simview.scene.types import Scene
 
 FORMAT = "simview-freespace/1"
@@ -270,15 +270,8 @@ class FreeSpace:
 
 def _atomic_write(path: Path, write: object) -> None:
     """Call ``write(fileobj)`` on a temp file in ``path``'s directory, then rename it."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)  # type: ignore[operator]
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        write(f)  # type: ignore[operator]
 
 
 def _column_hits(

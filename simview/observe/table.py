@@ -23,6 +23,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from simview.errors import SimViewError
+from simview.io import atomic_path
 from simview.scene.types import Scene
 
 OBS_TABLE = "observations.parquet"
@@ -159,17 +160,10 @@ def write_table(table: pa.Table, path: str | os.PathLike[str]) -> Path:
     """
     p = Path(path)
     try:
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+        with atomic_path(p) as tmp:
+            pq.write_table(table, tmp)
     except OSError as e:
         raise SimViewError(f"cannot write {p}: {e.strerror}; choose a writable --out") from None
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp)
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return p
 
 
@@ -271,10 +265,8 @@ def write_png(path: str | os.PathLike[str], image: np.ndarray, compress_level: i
 def write_json(path: str | os.PathLike[str], obj: object) -> None:
     """Write JSON atomically."""
     p = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
+    with atomic_path(p) as tmp, open(tmp, "w") as f:
         json.dump(obj, f, indent=2)
-    os.replace(tmp, p)
 
 
 def instances_json(scene: Scene, scene_dir: str | os.PathLike[str] | None) -> dict[str, object]:

@@ -31,7 +31,7 @@ from torch import nn
 from tqdm import tqdm
 
 from simview.errors import SimViewError
-from simview.io import atomic_write
+from simview.io import atomic_path, atomic_write
 from simview.train.augment import BatchAugment
 from simview.train.cache import FeatureBank, build_bank
 from simview.train.config import RESUME_FREE, FinetuneConfig
@@ -51,14 +51,8 @@ EXPORT_FORMAT = "simview-finetune/1"
 
 def atomic_save(obj: Any, path: Path) -> None:
     """``torch.save`` to a temporary file in ``path``'s directory, then ``os.replace``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _atomic_text(text: str, path: Path) -> None:

@@ -30,7 +30,6 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -39,6 +38,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from simview.errors import SimViewError
+from simview.io import atomic_path
 
 log = logging.getLogger(__name__)
 
@@ -473,17 +473,10 @@ class KeypointMatcher:
 
 def _save_npz(path: Path, f: Features) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(
-                fh,
-                keypoints=f.keypoints,
-                descriptors=f.descriptors,
-                size=np.asarray(f.image_size, np.int64),
-            )
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(
+            fh,
+            keypoints=f.keypoints,
+            descriptors=f.descriptors,
+            size=np.asarray(f.image_size, np.int64),
+        )
