@@ -36,14 +36,22 @@ from typing import Any, Literal
 
 import numpy as np
 
+from simview import validate
+from simview.data.scannet import SCANNET_TO_SIMVIEW
 from simview.errors import SimViewError
-from simview.observe.crops import CropConfig
+from simview.images import image_size, open_rgb, open_single_channel
+from simview.observe.crops import CropConfig, crop_square, detect
+from simview.observe.table import ObservationRecord, ObservationWriter, instances_json, write_json
+from simview.render import Renderer, matrix_to_quat
+from simview.scene.hm3d_io import load_scene
 
 log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 #: OpenCV camera axes (x right, y down, z forward) → SimView's (x right, y up, −z forward).
 CV_TO_GL = np.diag([1.0, -1.0, -1.0])
+#: Widest field of view intrinsics may give (W / 2fx and H / 2fy at most tan(89.5°)).
+MAX_FOV_DEG = 179.0
 
 
 @dataclass(frozen=True)
@@ -132,40 +140,45 @@ class FramesConfig:
             raise SimViewError(f"convention must be opencv or opengl, got {self.convention!r}")
         if self.world not in ("yup", "zup"):
             raise SimViewError(f"world must be yup or zup, got {self.world!r}")
-        if not self.depth_tolerance > 0:
-            raise SimViewError(f"depth tolerance must be > 0 metres, got {self.depth_tolerance}")
-        if not self.depth_scale > 0:
-            raise SimViewError(f"depth scale must be > 0 units per metre, got {self.depth_scale}")
-        if not self.max_dt > 0:
-            raise SimViewError(f"max_dt must be > 0 seconds, got {self.max_dt}")
+        validate.positive(self.depth_tolerance, "depth tolerance (metres)")
+        validate.positive(self.depth_scale, "depth scale (units per metre)")
+        validate.positive(self.max_dt, "max_dt (seconds)")
+
+
+def _read_text(path: Path, what: str) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise SimViewError(f"{path}: cannot read the {what} ({e})") from None
 
 
 def read_intrinsics(path: Path) -> Intrinsics:
-    """Read ``intrinsics.json`` (fx, fy, cx, cy, width, height)."""
+    """Read ``intrinsics.json`` (fx, fy, cx, cy, width, height).
+
+    Raises:
+        SimViewError: a missing or malformed file, a value that is not a finite number, a frame
+            size over :func:`simview.validate.frame_size`'s limits, or focal lengths that give a
+            field of view over :data:`MAX_FOV_DEG` (names the file and the key).
+    """
     if not path.is_file():
         raise SimViewError(f"{path}: intrinsics file not found (fx, fy, cx, cy, width, height)")
     try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-        k = Intrinsics(
-            fx=float(d["fx"]),
-            fy=float(d["fy"]),
-            cx=float(d["cx"]),
-            cy=float(d["cy"]),
-            width=int(d["width"]),
-            height=int(d["height"]),
+        d = json.loads(_read_text(path, "intrinsics"))
+    except (ValueError, RecursionError) as e:
+        raise SimViewError(f"{path}: not valid JSON ({e})") from None
+    keys = ("fx", "fy", "cx", "cy", "width", "height")
+    if not isinstance(d, dict) or any(k not in d for k in keys):
+        raise SimViewError(f"{path}: needs numbers fx, fy, cx, cy, width, height")
+    w, h = validate.frame_size(d["width"], d["height"], f"{path}: width x height")
+    fx, fy = (validate.positive(d[k], f"{path}: {k}") for k in ("fx", "fy"))
+    limit = math.tan(math.radians(MAX_FOV_DEG / 2))
+    if w / (2 * fx) > limit or h / (2 * fy) > limit:
+        raise SimViewError(
+            f"{path}: fx = {fx:g}, fy = {fy:g} give a field of view over {MAX_FOV_DEG:g} degrees "
+            f"for {w}x{h} pixels; focal lengths are in pixels"
         )
-    except (ValueError, KeyError, TypeError) as e:
-        raise SimViewError(f"{path}: needs numbers fx, fy, cx, cy, width, height ({e!r})") from None
-    if not (k.fx > 0 and k.fy > 0 and k.width > 0 and k.height > 0):
-        raise SimViewError(f"{path}: fx, fy, width and height must be > 0")
-    return k
-
-
-def _check_rotation(r: np.ndarray, where: str) -> None:
-    if not np.all(np.isfinite(r)) or not np.allclose(r @ r.T, np.eye(3), atol=1e-3):
-        raise SimViewError(f"{where}: rotation is not orthonormal (not a rotation)")
-    if np.linalg.det(r) < 0:
-        raise SimViewError(f"{where}: rotation has determinant -1 (a reflection, not a rotation)")
+    cx, cy = (validate.finite(d[k], f"{path}: {k}") for k in ("cx", "cy"))
+    return Intrinsics(fx=fx, fy=fy, cx=cx, cy=cy, width=w, height=h)
 
 
 def _quat_matrix(q: np.ndarray) -> np.ndarray:
@@ -189,7 +202,7 @@ def read_tum_poses(path: Path) -> list[tuple[float, np.ndarray, str]]:
         SimViewError: a line without 8 numbers or with a non-unit quaternion (names the line).
     """
     out: list[tuple[float, np.ndarray, str]] = []
-    for ln, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+    for ln, line in enumerate(_read_text(path, "TUM trajectory").splitlines(), start=1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue
@@ -216,21 +229,16 @@ def read_tum_poses(path: Path) -> list[tuple[float, np.ndarray, str]]:
 
 
 def _matrix(value: Any, where: str) -> np.ndarray:
-    try:
-        m = np.asarray(value, np.float64)
-    except (TypeError, ValueError):
-        m = np.zeros(0)
-    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-        raise SimViewError(f"{where}: expected a 4x4 camera-to-world matrix")
+    m = validate.number_array(value, f"{where}: 4x4 camera-to-world matrix")
+    if m.shape != (4, 4):
+        raise SimViewError(f"{where}: expected a 4x4 camera-to-world matrix, got shape {m.shape}")
     if not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
         raise SimViewError(f"{where}: last row of the 4x4 pose must be [0, 0, 0, 1]")
-    _check_rotation(m[:3, :3], where)
+    validate.rotation_matrix(m[:3, :3], where)
     return m
 
 
 def _to_simview(m: np.ndarray, cfg: FramesConfig) -> np.ndarray:
-    from simview.data.scannet import SCANNET_TO_SIMVIEW
-
     out = m.copy()
     if cfg.convention == "opencv":
         out[:3, :3] = out[:3, :3] @ CV_TO_GL
@@ -265,8 +273,8 @@ def read_frames(frames_dir: str | Path, cfg: FramesConfig | None = None) -> list
     pairs: list[tuple[np.ndarray, str]] = []
     if js.is_file():
         try:
-            doc = json.loads(js.read_text(encoding="utf-8"))
-        except ValueError as e:
+            doc = json.loads(_read_text(js, "poses"))
+        except (ValueError, RecursionError) as e:
             raise SimViewError(f"{js}: not valid JSON ({e})") from None
         if isinstance(doc, list):
             if len(doc) != len(rgbs):
@@ -313,13 +321,7 @@ def read_frames(frames_dir: str | Path, cfg: FramesConfig | None = None) -> list
 
 
 def _load_rgb(path: Path, k: Intrinsics, record: str) -> np.ndarray:
-    from PIL import Image
-
-    try:
-        with Image.open(path) as im:
-            img = np.asarray(im.convert("RGB"))
-    except OSError as e:
-        raise SimViewError(f"{path}: cannot read the image ({e})") from None
+    img = open_rgb(path, what="rgb frame", exif_transpose=False)
     if img.shape[:2] != (k.height, k.width):
         raise SimViewError(
             f"{path} (frame of {record}): image is {img.shape[1]}x{img.shape[0]} but "
@@ -329,17 +331,9 @@ def _load_rgb(path: Path, k: Intrinsics, record: str) -> np.ndarray:
 
 
 def _load_u16(path: Path, k: Intrinsics, what: str) -> np.ndarray:
-    from PIL import Image
-
     if not path.is_file():
         raise SimViewError(f"{path}: {what} image missing")
-    try:
-        with Image.open(path) as im:
-            arr = np.asarray(im)
-    except OSError as e:
-        raise SimViewError(f"{path}: cannot read the {what} image ({e})") from None
-    if arr.ndim != 2:
-        raise SimViewError(f"{path}: {what} image must be single-channel (16-bit PNG)")
+    arr = open_single_channel(path, what=f"{what} image")
     if arr.shape != (k.height, k.width):
         raise SimViewError(
             f"{path}: {what} image is {arr.shape[1]}x{arr.shape[0]} but intrinsics.json says "
@@ -354,16 +348,6 @@ def _match_file(folder: Path, stem: str, what: str) -> Path:
         if p.is_file():
             return p
     raise SimViewError(f"{folder}: no {what} image {stem}.png for rgb frame {stem!r}")
-
-
-def _image_size(path: Path) -> tuple[int, int]:
-    from PIL import Image
-
-    try:
-        with Image.open(path) as im:
-            return im.size
-    except OSError as e:
-        raise SimViewError(f"{path}: cannot read the image ({e})") from None
 
 
 def check_inputs(
@@ -382,7 +366,7 @@ def check_inputs(
         if depth_dir is not None:
             paths.append(("depth", _match_file(depth_dir, fr.rgb.stem, "depth")))
         for what, p in paths:
-            w, h = _image_size(p)
+            w, h = image_size(p, what=f"{what} image")
             if (w, h) != (k.width, k.height):
                 raise SimViewError(
                     f"{p} ({what} of the frame of {fr.record}): image is {w}x{h} but "
@@ -447,16 +431,6 @@ def observe_frames(
         SimViewError: a pose that is not a rotation, an image whose size differs from the
             intrinsics, a missing depth or mask image (each names the file and record).
     """
-    from simview.observe.crops import crop_square, detect
-    from simview.observe.table import (
-        ObservationRecord,
-        ObservationWriter,
-        instances_json,
-        write_json,
-    )
-    from simview.render import Renderer, matrix_to_quat
-    from simview.scene.hm3d_io import load_scene
-
     cfg = cfg or FramesConfig()
     t0 = time.perf_counter()
     root = Path(frames_dir)

@@ -20,13 +20,19 @@ from __future__ import annotations
 import gzip
 import json
 import logging
-import math
 import time
+import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from simview import validate
 from simview.errors import SimViewError
+from simview.observe.crops import CropConfig, crop_square, detect
+from simview.observe.queries import subscene
+from simview.observe.table import ObservationRecord, ObservationWriter, instances_json, write_json
+from simview.render import Camera, Pose, Renderer
+from simview.scene.hm3d_io import load_scene
 from simview.scene.types import Scene
 
 log = logging.getLogger(__name__)
@@ -102,27 +108,37 @@ class IINGoal:
     image_goals: tuple[ImageGoal, ...]
 
 
+#: Largest episode file we read, after gunzip (habitat content files are a few MB to ~100 MB).
+MAX_EPISODE_BYTES = 1 << 30
+
+
 def _load_json(path: Path) -> Any:
-    """JSON from ``path``, gunzipped when it starts with the gzip magic bytes."""
+    """JSON from ``path``, gunzipped when it starts with the gzip magic bytes.
+
+    Raises:
+        SimViewError: a missing, unreadable, truncated or not-JSON file, or one over
+            :data:`MAX_EPISODE_BYTES` once unzipped.
+    """
     if not path.is_file():
         raise SimViewError(f"{path}: episode file not found")
-    raw = path.read_bytes()
     try:
-        if raw[:2] == b"\x1f\x8b":
-            raw = gzip.decompress(raw)
+        with path.open("rb") as f:
+            gz = f.read(2) == b"\x1f\x8b"
+        with gzip.open(path, "rb") if gz else path.open("rb") as f:
+            raw = f.read(MAX_EPISODE_BYTES + 1)
+    except (OSError, EOFError, zlib.error) as e:
+        raise SimViewError(f"{path}: truncated or unreadable episode file ({e})") from None
+    if len(raw) > MAX_EPISODE_BYTES:
+        raise SimViewError(f"{path}: episode file is over {MAX_EPISODE_BYTES >> 20} MiB unzipped")
+    try:
         return json.loads(raw.decode("utf-8"))
-    except (OSError, ValueError) as e:
+    except (ValueError, RecursionError) as e:
         raise SimViewError(f"{path}: not a (gzipped) JSON episode file ({e})") from None
 
 
-def _vec(value: Any, n: int, where: str) -> tuple[float, ...]:
-    try:
-        out = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        out = ()
-    if len(out) != n or not all(math.isfinite(v) for v in out):
-        raise SimViewError(f"{where} must be {n} finite numbers, got {value!r}")
-    return out
+def _optional_fraction(d: dict[str, Any], key: str, where: str) -> float | None:
+    value = d.get(key)
+    return None if value is None else validate.finite(value, f"{where}.{key}")
 
 
 def _parse_image_goal(d: Any, where: str) -> ImageGoal:
@@ -133,29 +149,24 @@ def _parse_image_goal(d: Any, where: str) -> ImageGoal:
     for k in ("position", "rotation", "hfov", "image_dimensions"):
         if k not in d:
             raise SimViewError(f"{where} has no {k!r} (habitat InstanceImageParameters)")
-    pos = _vec(d["position"], 3, f"{where}.position")
-    rot = _vec(d["rotation"], 4, f"{where}.rotation")
-    norm = math.sqrt(sum(v * v for v in rot))
-    if abs(norm - 1.0) > 1e-3:
-        raise SimViewError(
-            f"{where}.rotation {list(rot)} is not a unit quaternion [x, y, z, w] (|q| = {norm:.4f})"
-        )
-    hfov = float(d["hfov"])
-    if not 0.0 < hfov < 180.0:
-        raise SimViewError(f"{where}.hfov must be in (0, 180) degrees, got {d['hfov']!r}")
-    dims = _vec(d["image_dimensions"], 2, f"{where}.image_dimensions")
-    h, w = int(dims[0]), int(dims[1])  # habitat-sim resolution is [height, width]
-    if h <= 0 or w <= 0 or dims != (h, w):
-        raise SimViewError(f"{where}.image_dimensions must be two positive integers [H, W]")
-    oc, fc = d.get("object_coverage"), d.get("frame_coverage")
+    pos = validate.vector(d["position"], 3, f"{where}.position")
+    rot = validate.unit_quaternion(d["rotation"], f"{where}.rotation")
+    hfov = validate.in_range(
+        d["hfov"], f"{where}.hfov", 0.0, 180.0, lo_open=True, hi_open=True, unit="degrees"
+    )
+    dims = d["image_dimensions"]
+    if not isinstance(dims, list) or len(dims) != 2:
+        raise SimViewError(f"{where}.image_dimensions must be two whole numbers [H, W]")
+    # habitat-sim's resolution is [height, width]
+    w, h = validate.frame_size(dims[1], dims[0], f"{where}.image_dimensions [H, W]")
     return ImageGoal(
         position=(pos[0], pos[1], pos[2]),
-        rotation=(rot[0] / norm, rot[1] / norm, rot[2] / norm, rot[3] / norm),
+        rotation=(rot[0], rot[1], rot[2], rot[3]),
         hfov=hfov,
         width=w,
         height=h,
-        object_coverage=None if oc is None else float(oc),
-        frame_coverage=None if fc is None else float(fc),
+        object_coverage=_optional_fraction(d, "object_coverage", where),
+        frame_coverage=_optional_fraction(d, "frame_coverage", where),
     )
 
 
@@ -192,22 +203,24 @@ def read_iin_goals(path: str | Path) -> list[IINGoal]:
         for k in ("object_id", "object_category", "position", "image_goals"):
             if k not in g:
                 raise SimViewError(f"{where} has no {k!r} (habitat InstanceImageGoal)")
-        try:
-            oid = int(g["object_id"])
-        except (TypeError, ValueError):
-            raise SimViewError(f"{where}: object_id {g['object_id']!r} is not an integer") from None
+        oid = validate.integer(g["object_id"], f"{where}: object_id", min_value=1)
         scene, sep, suffix = str(key).rpartition("_")
         if not sep or suffix != str(oid):
             raise SimViewError(
                 f"{where}: key must be '{{scene}}_{{object_id}}' with object_id {oid}"
             )
-        pos = _vec(g["position"], 3, f"{where}.position")
+        pos = validate.vector(g["position"], 3, f"{where}.position")
         if not isinstance(g["image_goals"], list):
             raise SimViewError(f"{where}.image_goals must be a list")
         imgs = tuple(
             _parse_image_goal(d, f"{where}.image_goals[{i}]")
             for i, d in enumerate(g["image_goals"])
         )
+        if not isinstance(g["object_category"], str):
+            raise SimViewError(f"{where}.object_category must be a string")
+        view_points = g.get("view_points")
+        if view_points is not None and not isinstance(view_points, list):
+            raise SimViewError(f"{where}.view_points must be a list")
         raw_cat = str(g["object_category"])
         goals.append(
             IINGoal(
@@ -217,7 +230,7 @@ def read_iin_goals(path: str | Path) -> list[IINGoal]:
                 category=map_category(raw_cat),
                 raw_category=raw_cat,
                 position=(pos[0], pos[1], pos[2]),
-                n_view_points=len(g.get("view_points") or []),
+                n_view_points=len(view_points or []),
                 image_goals=imgs,
             )
         )
@@ -300,17 +313,6 @@ def queries_from_iin(
         SimViewError: goals for another scene, an ``object_id`` that is not in the scene, a
             malformed record (each names the file and the goal key).
     """
-    from simview.observe.crops import CropConfig, crop_square, detect
-    from simview.observe.queries import subscene
-    from simview.observe.table import (
-        ObservationRecord,
-        ObservationWriter,
-        instances_json,
-        write_json,
-    )
-    from simview.render import Camera, Pose, Renderer
-    from simview.scene.hm3d_io import load_scene
-
     cfg = cfg or IINQueryConfig()
     t0 = time.perf_counter()
     episodes_path = Path(episodes_path)

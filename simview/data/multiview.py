@@ -26,6 +26,9 @@ from typing import Any
 import numpy as np
 
 from simview.errors import SimViewError
+from simview.images import open_rgb
+from simview.observe.crops import crop_square, square_box
+from simview.observe.table import ObservationRecord, ObservationWriter, write_json
 
 log = logging.getLogger(__name__)
 
@@ -177,16 +180,6 @@ def split_images(images: list[ViewImage], split: str, seed: int = 0) -> dict[str
     }
 
 
-def _load_rgb(path: Path) -> np.ndarray:
-    from PIL import Image
-
-    try:
-        with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"))
-    except OSError as e:
-        raise SimViewError(f"{path}: cannot read the image ({e})") from None
-
-
 def write_multiview(
     images: list[ViewImage],
     out_dir: Path,
@@ -204,15 +197,13 @@ def write_multiview(
     image, ``mask_area`` its pixel count, poses and ``hfov`` NaN, ``point_id`` -1.
     ``sources.json`` lists each ``obs_id``'s source file, instance label and view.
     """
-    from simview.observe.crops import crop_square, square_box
-    from simview.observe.table import ObservationRecord, ObservationWriter, write_json
-
     t0 = time.perf_counter()
     writer = ObservationWriter(out_dir, overwrite=overwrite)
     nan = float("nan")
     sources: list[dict[str, object]] = []
     for frame_id, im in enumerate(images):
-        rgb = _load_rgb(im.path)
+        # pixels as stored: an importer never rotates a dataset's images by their EXIF tag
+        rgb = open_rgb(im.path, what=f"{dataset} image", exif_transpose=False)
         h, w = rgb.shape[:2]
         box = (0, 0, w, h)
         rel = writer.write_crop(

@@ -24,8 +24,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import trimesh
 
+from simview import validate
 from simview.errors import SimViewError
+from simview.scene.builder import instance_color
+from simview.scene.hm3d_io import write_scene
+from simview.scene.types import Instance, Material, Scene, instance_geometry
 
 log = logging.getLogger(__name__)
 
@@ -80,7 +85,7 @@ def _read_json(path: Path, what: str) -> Any:
         raise SimViewError(f"{path}: {what} not found")
     try:
         return json.loads(path.read_text(encoding="utf-8"))
-    except ValueError as e:
+    except (OSError, ValueError, RecursionError) as e:
         raise SimViewError(f"{path}: not valid JSON ({e})") from None
 
 
@@ -100,7 +105,7 @@ def find_scan(src_dir: Path) -> str:
     return plys[0]
 
 
-def read_scannet(src_dir: str | Path, scan: str | None = None) -> Any:
+def read_scannet(src_dir: str | Path, scan: str | None = None) -> Scene:
     """Read one ScanNet scan into a :class:`~simview.scene.types.Scene` (converted to y up).
 
     Args:
@@ -116,11 +121,6 @@ def read_scannet(src_dir: str | Path, scan: str | None = None) -> Any:
         SimViewError: a missing or malformed file, ``segIndices`` not one per vertex, or a
             ``segGroups`` record whose segments are not in the segs file (names file and record).
     """
-    import trimesh
-
-    from simview.scene.builder import instance_color
-    from simview.scene.types import Instance, Material, Scene, instance_geometry
-
     src = Path(src_dir)
     scan = scan or find_scan(src)
     ply = src / f"{scan}_vh_clean_2.ply"
@@ -136,6 +136,16 @@ def read_scannet(src_dir: str | Path, scan: str | None = None) -> Any:
     faces = np.asarray(mesh.faces, np.int64)
     if len(verts) == 0 or len(faces) == 0:
         raise SimViewError(f"{ply}: mesh has no vertices or no faces")
+    if not np.all(np.isfinite(verts)):
+        raise SimViewError(f"{ply}: vertex {int(np.argmin(np.isfinite(verts).all(1)))} is NaN/inf")
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise SimViewError(f"{ply}: faces must be triangles, got shape {faces.shape}")
+    bad_face = (faces < 0).any(1) | (faces >= len(verts)).any(1)
+    if bad_face.any():
+        i = int(np.argmax(bad_face))
+        raise SimViewError(
+            f"{ply}: face {i} has vertex indices {faces[i].tolist()} outside 0..{len(verts) - 1}"
+        )
     colors = None
     vc = getattr(mesh.visual, "vertex_colors", None)
     if getattr(mesh.visual, "kind", None) == "vertex" and vc is not None and len(vc) == len(verts):
@@ -146,7 +156,7 @@ def read_scannet(src_dir: str | Path, scan: str | None = None) -> Any:
     segs = _read_json(segs_path, "over-segmentation file")
     if not isinstance(segs, dict) or "segIndices" not in segs:
         raise SimViewError(f"{segs_path}: no 'segIndices'")
-    seg_idx = np.asarray(segs["segIndices"], np.int64)
+    seg_idx = validate.int_array(segs["segIndices"], f"{segs_path}: segIndices")
     if seg_idx.shape != (len(verts),):
         raise SimViewError(
             f"{segs_path}: segIndices has {seg_idx.size} entries but {ply.name} has {len(verts)} "
@@ -161,15 +171,17 @@ def read_scannet(src_dir: str | Path, scan: str | None = None) -> Any:
     labels: dict[int, str] = {}
     for gi, g in enumerate(agg["segGroups"]):
         where = f"{agg_path}: segGroups[{gi}]"
-        try:
-            oid = int(g["objectId"])
-            label = str(g["label"])
-            segments = np.asarray(g["segments"], np.int64).reshape(-1)
-        except (KeyError, TypeError, ValueError):
-            raise SimViewError(f"{where} needs objectId, label and segments") from None
+        if not isinstance(g, dict) or any(k not in g for k in ("objectId", "label", "segments")):
+            raise SimViewError(f"{where} needs objectId, label and segments")
+        # instance ids are int32 in the scene: objectId + 1 must fit
+        oid = validate.integer(
+            g["objectId"], f"{where}: objectId", min_value=0, max_value=2**31 - 2
+        )
+        if not isinstance(g["label"], str):
+            raise SimViewError(f"{where}: label must be a string, got {g['label']!r}")
+        label = g["label"]
         where = f"{where} (objectId {oid}, {label!r})"
-        if oid < 0:
-            raise SimViewError(f"{where}: objectId must be >= 0")
+        segments = validate.int_array(g["segments"], f"{where}: segments")
         iid = oid + 1
         if iid in labels:
             raise SimViewError(f"{where}: objectId {oid} appears twice")
@@ -234,8 +246,6 @@ def import_scannet(src_dir: str | Path, out_dir: str | Path, *, scan: str | None
     Returns:
         ``out_dir`` (what :func:`simview.scene.hm3d_io.load_scene` reads back).
     """
-    from simview.scene.hm3d_io import write_scene
-
     scene = read_scannet(src_dir, scan)
     log.info(
         "ScanNet %s: %d vertices, %d faces, %d instances",
