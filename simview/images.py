@@ -17,7 +17,7 @@ Conversions of :func:`open_rgb`: the EXIF orientation tag is applied (phone phot
 upright); greyscale, palette, CMYK, YCbCr and alpha images become RGB by Pillow's ``convert("RGB")``
 (alpha is dropped, as every stage did before); 16-bit greyscale (Pillow modes ``I;16*`` and
 ``I`` holding 0..65535) is scaled linearly to 8 bits, ``round(v * 255 / 65535)``, instead of being
-clipped to white; 32-bit float images (mode ``F``) are refused.
+clipped to white (what ``convert("RGB")`` does to them).
 """
 
 from __future__ import annotations
@@ -157,8 +157,8 @@ def open_rgb(
         (H, W, 3) uint8 array, C-contiguous (H, W after the EXIF rotation).
 
     Raises:
-        SimViewError: a missing, unreadable, truncated, too large, float (mode ``F``) or
-            non-image file, or one in a format outside :data:`FORMATS`; one line naming it.
+        SimViewError: a missing, unreadable, truncated, too large or non-image file, or one in
+            a format outside :data:`FORMATS`; one line naming it.
     """
     label = _name(source, name)
     with _open(source, what, label, max_pixels) as im:
@@ -173,8 +173,6 @@ def open_rgb(
                 raise SimViewError(f"{label}: {what} has 32-bit samples; save it as 8 or 16 bit")
             grey = np.round(arr.astype(np.float64) * (255.0 / 65535.0)).astype(np.uint8)
             return np.ascontiguousarray(np.repeat(grey[..., None], 3, axis=2))
-        if img.mode == "F":
-            raise SimViewError(f"{label}: {what} has float samples; save it as an 8-bit RGB image")
         try:
             rgb = img.convert("RGB")
         except _DECODE_ERRORS as e:
