@@ -10,6 +10,8 @@ import copy
 import gzip
 import json
 import math
+import struct
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -446,3 +448,41 @@ def test_mutated_scannet_files_parse_or_raise(tmp_path: Path, data):
     assert np.all(np.isfinite(scene.vertices))
     assert scene.faces.min() >= 0 and scene.faces.max() < len(scene.vertices)
     assert set(np.unique(scene.face_instance).tolist()) <= {0, *scene.instances}
+
+
+# ---- images opened by the importers -----------------------------------------------------------
+
+
+def bomb_png(width: int = 30000, height: int = 30000) -> bytes:
+    """69 bytes whose PNG header claims ``width x height`` RGB pixels."""
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        crc = struct.pack(">I", zlib.crc32(kind + data))
+        return struct.pack(">I", len(data)) + kind + data + crc
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    idat = zlib.compress(bytes(4))
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+def test_decompression_bomb_in_a_multiview_set(tmp_path: Path):
+    from simview.data.multiview import import_miro
+
+    (tmp_path / "miro" / "car").mkdir(parents=True)
+    for v in (1, 2):
+        (tmp_path / "miro" / "car" / f"car_1_{v:03d}.png").write_bytes(bomb_png())
+    with pytest.raises(SimViewError) as e:
+        import_miro(tmp_path / "miro", tmp_path / "out")
+    one_line(e, "car_1_00", "over the limit")
+
+
+def test_decompression_bomb_among_recorded_frames(tmp_path: Path):
+    from simview.data.frames import check_inputs
+
+    root = frames_dir(tmp_path / "f", n=1)
+    (root / "rgb" / "000.png").write_bytes(bomb_png())
+    (root / "poses.json").write_bytes(dumps([rotation_z(0.0)]))
+    (root / "intrinsics.json").write_bytes(dumps(INTRINSICS))
+    with pytest.raises(SimViewError) as e:
+        check_inputs(read_frames(root), read_intrinsics(root / "intrinsics.json"), None, None)
+    one_line(e, "000.png", "rgb image", "900.0 MP")
