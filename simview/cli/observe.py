@@ -4,8 +4,16 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from simview.cli.common import parse_size
+from simview.io import prepare_out_dir
+
+# Stage modules are imported inside the commands so that `simview --help` stays fast.
+if TYPE_CHECKING:
+    from simview.observe.crops import CropConfig
+    from simview.observe.freespace import FreeSpaceConfig
+    from simview.scene.types import Scene
 
 _SCENE_HELP = (
     "scene directory (NAME.glb + NAME.semantic.glb + NAME.semantic.txt), or home:SEED for the "
@@ -13,7 +21,7 @@ _SCENE_HELP = (
 )
 
 
-def load_scene_spec(spec: str) -> tuple[object, Path | None]:
+def load_scene_spec(spec: str) -> tuple[Scene, Path | None]:
     """Load ``home:SEED`` (procedural) or a scene path; returns (scene, directory or None)."""
     from simview.errors import SimViewError
 
@@ -123,7 +131,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     q.set_defaults(func=_queries)
 
 
-def _fs_and_crops(args: argparse.Namespace) -> tuple[object, object]:
+def _fs_and_crops(args: argparse.Namespace) -> tuple[FreeSpaceConfig, CropConfig]:
     from simview.observe.crops import CropConfig
     from simview.observe.freespace import FreeSpaceConfig
 
@@ -138,7 +146,7 @@ def _fs_and_crops(args: argparse.Namespace) -> tuple[object, object]:
 
 def _explore(args: argparse.Namespace) -> int:
     from simview.observe.explore import ExploreConfig, explore
-    from simview.observe.table import prepare_out_dir
+    from simview.observe.table import RUN_FILES
 
     fs_cfg, crop_cfg = _fs_and_crops(args)
     cfg = ExploreConfig(
@@ -152,13 +160,14 @@ def _explore(args: argparse.Namespace) -> int:
         max_points=args.max_points,
         seed=args.seed,
         workers=args.workers,
-        free_space=fs_cfg,  # type: ignore[arg-type]
-        crops=crop_cfg,  # type: ignore[arg-type]
+        free_space=fs_cfg,
+        crops=crop_cfg,
     )
-    prepare_out_dir(args.out, overwrite=args.overwrite)  # fail fast, before loading the scene
+    # Fail fast, before loading the scene.
+    prepare_out_dir(args.out, overwrite=args.overwrite, owned=RUN_FILES)
     scene, scene_dir = load_scene_spec(args.scene)
     res = explore(
-        scene,  # type: ignore[arg-type]
+        scene,
         args.out,
         cfg,
         scene_dir=scene_dir,
@@ -175,7 +184,7 @@ def _queries(args: argparse.Namespace) -> int:
 
         return run_iin(args)
     from simview.observe.queries import QueryConfig, make_queries
-    from simview.observe.table import prepare_out_dir
+    from simview.observe.table import RUN_FILES
 
     fs_cfg, crop_cfg = _fs_and_crops(args)
     cfg = QueryConfig(
@@ -185,13 +194,13 @@ def _queries(args: argparse.Namespace) -> int:
         max_attempts=args.max_attempts,
         workers=args.workers,
         spacing=args.spacing,
-        free_space=fs_cfg,  # type: ignore[arg-type]
-        crops=crop_cfg,  # type: ignore[arg-type]
+        free_space=fs_cfg,
+        crops=crop_cfg,
     )
-    prepare_out_dir(args.out, overwrite=args.overwrite)
+    prepare_out_dir(args.out, overwrite=args.overwrite, owned=RUN_FILES)
     scene, scene_dir = load_scene_spec(args.scene)
     s = make_queries(
-        scene,  # type: ignore[arg-type]
+        scene,
         args.out,
         cfg,
         scene_dir=scene_dir,

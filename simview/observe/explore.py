@@ -28,6 +28,7 @@ from simview.observe.crops import CropConfig, crop_square, detect
 from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space
 from simview.observe.table import ObservationRecord, ObservationWriter, instances_json, write_png
 from simview.render.camera import Camera, Pose
+from simview.render.raycast import Renderer
 from simview.scene.types import GOAL_CATEGORIES, Scene
 
 log = logging.getLogger(__name__)
@@ -188,8 +189,6 @@ _W: dict[str, object] = {}
 
 
 def _init_worker(scene: Scene, cfg: ExploreConfig, out_dir: Path) -> None:
-    from simview.render.raycast import Renderer
-
     _W["renderer"] = Renderer(scene)
     _W["cats"] = {i: ins.category for i, ins in scene.instances.items()}
     _W["cfg"] = cfg
@@ -198,8 +197,6 @@ def _init_worker(scene: Scene, cfg: ExploreConfig, out_dir: Path) -> None:
 
 
 def _do_frame(task: FrameTask) -> list[ObservationRecord]:
-    from simview.render.raycast import Renderer
-
     r = _W["renderer"]
     cfg = _W["cfg"]
     cam = _W["cam"]

@@ -30,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from simview.errors import SimViewError
-from simview.io import atomic_path
+from simview.io import atomic_path, atomic_write, write_png
+from simview.render.raycast import Renderer
 from simview.scene.types import Scene
 
 FORMAT = "simview-freespace/1"
@@ -184,9 +185,9 @@ class FreeSpace:
         """Write ``free_space.npy`` and ``free_space.json`` atomically into ``out_dir``."""
         d = Path(out_dir)
         d.mkdir(parents=True, exist_ok=True)
-        _atomic_write(d / "free_space.npy", lambda f: np.save(f, self.grid))
-        text = json.dumps(self.to_json(), indent=2)
-        _atomic_write(d / "free_space.json", lambda f: f.write(text.encode()))
+        with atomic_path(d / "free_space.npy", suffix=".npy") as tmp:
+            np.save(tmp, self.grid)
+        atomic_write(d / "free_space.json", json.dumps(self.to_json(), indent=2))
         return d
 
     @classmethod
@@ -257,21 +258,16 @@ class FreeSpace:
         return img
 
     def save_png(
-        self, path: str | os.PathLike[str], points: np.ndarray | None = None, **kw: object
+        self,
+        path: str | os.PathLike[str],
+        points: np.ndarray | None = None,
+        *,
+        extra_points: np.ndarray | None = None,
+        scale: int | None = None,
     ) -> Path:
         """Write :meth:`to_image` as a PNG atomically."""
-        from PIL import Image
-
-        img = Image.fromarray(self.to_image(points, **kw))  # type: ignore[arg-type]
-        p = Path(path)
-        _atomic_write(p, lambda f: img.save(f, format="PNG", compress_level=3))
-        return p
-
-
-def _atomic_write(path: Path, write: object) -> None:
-    """Call ``write(fileobj)`` on a temp file in ``path``'s directory, then rename it."""
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        write(f)  # type: ignore[operator]
+        image = self.to_image(points, extra_points=extra_points, scale=scale)
+        return write_png(path, image, compress_level=3)
 
 
 def _column_hits(
@@ -282,8 +278,6 @@ def _column_hits(
     Returns:
         heights (N, max_hits) float64 (NaN where fewer hits), faces (N, max_hits) int64 (-1).
     """
-    from simview.render.raycast import Renderer
-
     r = Renderer(scene, shading=False)
     n = len(xs)
     heights = np.full((n, max_hits), np.nan)

@@ -21,6 +21,7 @@ The crop of a query is cut exactly like an observation crop (:mod:`simview.obser
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import multiprocessing as mp
@@ -33,9 +34,17 @@ import numpy as np
 
 from simview.errors import SimViewError
 from simview.observe.crops import CropConfig, crop_square, detect, square_box
+from simview.observe.explore import exploration_points
 from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space
-from simview.observe.table import ObservationRecord, ObservationWriter, instances_json, write_png
+from simview.observe.table import (
+    ObservationRecord,
+    ObservationWriter,
+    instances_json,
+    read_observations,
+    write_png,
+)
 from simview.render.camera import Camera, Pose
+from simview.render.raycast import Renderer
 from simview.scene.types import GOAL_CATEGORIES, Scene
 
 log = logging.getLogger(__name__)
@@ -166,8 +175,6 @@ _W: dict[str, object] = {}
 def _init_worker(
     scene: Scene, fs: FreeSpace, points: np.ndarray, cfg: QueryConfig, out_dir: Path
 ) -> None:
-    from simview.render.raycast import Renderer
-
     _W.update(renderer=Renderer(scene), scene=scene, fs=fs, points=points, cfg=cfg, dir=out_dir)
 
 
@@ -193,8 +200,6 @@ def sample_views(
         ([(view, rgb (size, size, 3) uint8)], attempts made, rejections by reason — see
         :data:`REJECT_REASONS`).
     """
-    from simview.render.raycast import Renderer
-
     full = renderer if isinstance(renderer, Renderer) else Renderer(scene)
     alone = Renderer(subscene(scene, instance_id), shading=False)
     cats = {i: ins.category for i, ins in scene.instances.items()}
@@ -276,16 +281,10 @@ def exploration_points_for(
     With an observation directory, its table's camera positions; else the grid that
     :func:`simview.observe.explore.exploration_points` lays with ``spacing``.
     """
-    from simview.observe.explore import exploration_points
-
     if obs_dir is None:
         return exploration_points(fs, spacing), f"exploration grid, spacing {spacing} m"
-    import json
-
-    from simview.observe.table import read_table
-
-    t = read_table(obs_dir)
-    xz = np.stack([t.column("pos_x").to_numpy(), t.column("pos_z").to_numpy()], axis=1)
+    t = read_observations(obs_dir)
+    xz = np.stack([t.array("pos_x"), t.array("pos_z")], axis=1)
     pts = [xz.astype(np.float64)]
     src = f"camera positions in {Path(obs_dir).resolve()}"
     summ = Path(obs_dir) / "summary.json"

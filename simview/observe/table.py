@@ -1,4 +1,4 @@
-"""Observation / query directories: table schema, atomic I/O and a writer (docs/contracts.md).
+"""Observation and query tables: schema, and the one reader and writer for every stage.
 
 An observation directory holds ``crops/*.png``, ``instances.json``, ``summary.json`` and, written
 last, ``observations.parquet`` (one row per crop). A query directory is the same with
@@ -7,24 +7,48 @@ directory without a table is an interrupted run, and a table never names a missi
 
 Importers of real data use :class:`ObservationWriter` the same way :func:`simview.observe.explore`
 does: write crops, :meth:`~ObservationWriter.add` rows, then :meth:`~ObservationWriter.finish`.
+Every stage reads the tables here: :func:`read_observations` gives an :class:`ObservationTable`,
+:func:`read_queries` a :class:`QueryTable` (both check the path and the columns, optionally the
+crop files), and :func:`read_table` the bare pyarrow table of whichever a directory holds.
+(A memory directory's own ``observations.parquet`` is the memory's format:
+:mod:`simview.memory.format`.)
 """
 
 from __future__ import annotations
 
-import json
 import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from simview.errors import SimViewError
-from simview.io import atomic_path
+from simview.io import atomic_path, prepare_out_dir, write_json, write_png
 from simview.scene.types import Scene
+
+__all__ = [
+    "OBS_SCHEMA",
+    "OBS_TABLE",
+    "QUERY_SCHEMA",
+    "QUERY_TABLE",
+    "RUN_FILES",
+    "ObservationRecord",
+    "ObservationTable",
+    "ObservationWriter",
+    "QueryTable",
+    "instances_json",
+    "read_observations",
+    "read_queries",
+    "read_table",
+    "records_to_table",
+    "write_json",
+    "write_png",
+    "write_table",
+]
 
 OBS_TABLE = "observations.parquet"
 QUERY_TABLE = "queries.parquet"
@@ -66,8 +90,8 @@ QUERY_SCHEMA = pa.schema(
     ]
 )
 
-#: Files a run writes at the top of its directory (removed by ``overwrite``).
-_OWN_FILES = (
+#: Files an exploration or query run writes (glob patterns; removed by ``overwrite``, in order).
+RUN_FILES = (
     OBS_TABLE,
     QUERY_TABLE,
     "summary.json",
@@ -75,8 +99,9 @@ _OWN_FILES = (
     "free_space.npy",
     "free_space.json",
     "free_space.png",
+    "crops/*.png",
+    "images/*.png",
 )
-_OWN_DIRS = ("crops", "images")
 
 
 @dataclass(frozen=True)
@@ -167,8 +192,155 @@ def write_table(table: pa.Table, path: str | os.PathLike[str]) -> Path:
     return p
 
 
+# ----------------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True)
+class ObservationTable:
+    """A checked ``observations.parquet`` (or, as :class:`QueryTable`, ``queries.parquet``).
+
+    Every stage reads these tables through :func:`read_observations` / :func:`read_queries`
+    (or :func:`read_table`), so the path and column checks live here only.
+
+    Attributes:
+        dir: the observation (query) directory; relative paths in the table are relative to it.
+        path: the parquet file.
+        table: the rows (all columns, or those asked for).
+    """
+
+    dir: Path
+    path: Path
+    table: pa.Table
+
+    @property
+    def num_rows(self) -> int:
+        """Number of rows."""
+        return int(self.table.num_rows)
+
+    def __len__(self) -> int:
+        """Number of rows."""
+        return self.num_rows
+
+    @property
+    def column_names(self) -> list[str]:
+        """Columns present."""
+        return list(self.table.column_names)
+
+    def values(self, name: str) -> list[object]:
+        """One column as a Python list."""
+        return list(self.table.column(name).to_pylist())
+
+    def array(self, name: str, dtype: npt.DTypeLike = None) -> np.ndarray:
+        """One numeric column as a NumPy array (of ``dtype`` when given)."""
+        return np.asarray(self.table.column(name).to_numpy(), dtype=dtype)
+
+    def files(self, name: str = "crop") -> list[Path]:
+        """A path column (``crop``, or ``image`` for queries) joined to :attr:`dir`."""
+        return [self.dir / str(rel) for rel in self.values(name)]
+
+
+@dataclass(frozen=True)
+class QueryTable(ObservationTable):
+    """A checked ``queries.parquet``.
+
+    Its columns are the observation columns plus ``query_id``, ``visibility`` and ``image``
+    (the full goal image; :meth:`files` ``("image")`` gives the paths).
+    """
+
+
+def _locate(path: str | os.PathLike[str], names: Sequence[str]) -> tuple[Path, Path]:
+    """(directory, table file) for a directory holding one of ``names`` (first wins) or a file.
+
+    Raises:
+        SimViewError: no such path, or a directory without any of the tables.
+    """
+    p = Path(path).expanduser()
+    if p.is_dir():
+        for name in names:
+            if (p / name).is_file():
+                return p, p / name
+        raise SimViewError(
+            f"no {' or '.join(names)} in {p} (an unfinished run?); "
+            "run `simview explore` / `simview queries` again"
+        )
+    if p.is_file():
+        return p.parent, p
+    raise SimViewError(f"{p} does not exist; pass a directory holding {' or '.join(names)}")
+
+
+def _read(
+    path: str | os.PathLike[str],
+    names: Sequence[str],
+    columns: Sequence[str] | None,
+    optional: Sequence[str],
+    check_crops: bool,
+) -> tuple[Path, Path, pa.Table]:
+    d, p = _locate(path, names)
+    try:
+        present = pq.read_schema(p).names
+        need = list(columns) if columns is not None else None
+        if need is None:
+            need = (QUERY_SCHEMA if p.name == QUERY_TABLE else OBS_SCHEMA).names
+        missing = [c for c in need if c not in present]
+        if missing:
+            raise SimViewError(f"table {p} lacks columns {missing}; it is not a SimView table")
+        read = None if columns is None else [*need, *(c for c in optional if c in present)]
+        table = pq.read_table(p, columns=read)
+    except (pa.ArrowInvalid, OSError) as e:
+        raise SimViewError(f"cannot read table {p}: {e}") from None
+    if check_crops:
+        gone = [c for c in table.column("crop").to_pylist() if not (d / c).is_file()]
+        if gone:
+            raise SimViewError(
+                f"table {p} names {len(gone)} missing crops: {d / gone[0]} does not exist"
+            )
+    return d, p, table
+
+
+def read_observations(
+    path: str | os.PathLike[str],
+    *,
+    columns: Sequence[str] | None = None,
+    optional: Sequence[str] = (),
+    check_crops: bool = False,
+) -> ObservationTable:
+    """Read an observation directory's ``observations.parquet`` (docs/contracts.md, observe).
+
+    Args:
+        path: the observation directory or the parquet file itself.
+        columns: read only these columns (each required); None reads all and requires those
+            of :data:`OBS_SCHEMA`.
+        optional: with ``columns``, also read these when the table has them.
+        check_crops: also check that every crop file exists.
+
+    Raises:
+        SimViewError: no table, a table missing required columns, or a missing crop.
+    """
+    d, p, t = _read(path, (OBS_TABLE,), columns, optional, check_crops)
+    return ObservationTable(d, p, t)
+
+
+def read_queries(
+    path: str | os.PathLike[str],
+    *,
+    columns: Sequence[str] | None = None,
+    optional: Sequence[str] = (),
+    check_crops: bool = False,
+) -> QueryTable:
+    """Read a query directory's ``queries.parquet``.
+
+    Arguments as :func:`read_observations`; ``columns=None`` requires those of
+    :data:`QUERY_SCHEMA`.
+
+    Raises:
+        SimViewError: no table, a table missing required columns, or a missing crop.
+    """
+    d, p, t = _read(path, (QUERY_TABLE,), columns, optional, check_crops)
+    return QueryTable(d, p, t)
+
+
 def read_table(path: str | os.PathLike[str], *, check_crops: bool = False) -> pa.Table:
-    """Read an observation or query table.
+    """Read an observation or query table, whichever a directory holds, as a pyarrow table.
 
     Args:
         path: an observation / query directory (``observations.parquet`` is preferred over
@@ -182,91 +354,10 @@ def read_table(path: str | os.PathLike[str], *, check_crops: bool = False) -> pa
     Raises:
         SimViewError: no table, or a table missing required columns or crops.
     """
-    p = Path(path)
-    if p.is_dir():
-        d = p
-        for name in (OBS_TABLE, QUERY_TABLE):
-            if (p / name).is_file():
-                p = p / name
-                break
-        else:
-            raise SimViewError(
-                f"no {OBS_TABLE} or {QUERY_TABLE} in {d} (an unfinished run?); "
-                "run `simview explore` / `simview queries` again"
-            )
-    elif p.is_file():
-        d = p.parent
-    else:
-        raise SimViewError(f"observation table {p} does not exist")
-    try:
-        table = pq.read_table(p)
-    except (pa.ArrowInvalid, OSError) as e:
-        raise SimViewError(f"cannot read table {p}: {e}") from None
-    need = QUERY_SCHEMA if p.name == QUERY_TABLE else OBS_SCHEMA
-    missing = [f.name for f in need if f.name not in table.column_names]
-    if missing:
-        raise SimViewError(f"table {p} lacks columns {missing}; it is not a SimView table")
-    if check_crops:
-        gone = [c for c in table.column("crop").to_pylist() if not (d / c).is_file()]
-        if gone:
-            raise SimViewError(f"table {p} names {len(gone)} missing crops, e.g. {d / gone[0]}")
-    return table
+    return _read(path, (OBS_TABLE, QUERY_TABLE), None, (), check_crops)[2]
 
 
-def prepare_out_dir(out: str | os.PathLike[str], *, overwrite: bool = False) -> Path:
-    """Create (or, with ``overwrite``, clear the outputs of) a run's output directory.
-
-    Only files a run writes are removed (tables first, so no table outlives its crops).
-
-    Raises:
-        SimViewError: empty path, not a directory, not writable, or not empty without overwrite.
-    """
-    if str(out).strip() == "":
-        raise SimViewError("output directory is empty; pass --out DIR")
-    d = Path(out)
-    if d.exists() and not d.is_dir():
-        raise SimViewError(f"output {d} exists and is not a directory; choose another --out")
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=d, prefix=".write-test.")
-        os.close(fd)
-        os.unlink(tmp)
-    except OSError as e:
-        raise SimViewError(
-            f"cannot write to output directory {d}: {e.strerror}; choose a writable --out"
-        ) from None
-    entries = [e for e in d.iterdir()]
-    if entries and not overwrite:
-        raise SimViewError(
-            f"output directory {d} is not empty; pass --overwrite or choose another --out"
-        )
-    if overwrite:
-        for name in _OWN_FILES:
-            (d / name).unlink(missing_ok=True)
-        for sub in _OWN_DIRS:
-            if (d / sub).is_dir():
-                for f in (d / sub).glob("*.png"):
-                    f.unlink()
-    return d
-
-
-def write_png(path: str | os.PathLike[str], image: np.ndarray, compress_level: int = 1) -> None:
-    """Write an (H, W, 3) uint8 image as PNG (temp file + rename, so no half-written crop)."""
-    from PIL import Image
-
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    Image.fromarray(np.ascontiguousarray(image)).save(
-        tmp, format="PNG", compress_level=compress_level
-    )
-    os.replace(tmp, p)
-
-
-def write_json(path: str | os.PathLike[str], obj: object) -> None:
-    """Write JSON atomically."""
-    p = Path(path)
-    with atomic_path(p) as tmp, open(tmp, "w") as f:
-        json.dump(obj, f, indent=2)
+# ----------------------------------------------------------------------------------- writing
 
 
 def instances_json(scene: Scene, scene_dir: str | os.PathLike[str] | None) -> dict[str, object]:
@@ -312,7 +403,7 @@ class ObservationWriter:
         overwrite: bool = False,
         compress_level: int = 1,
     ) -> None:
-        self.dir = prepare_out_dir(out_dir, overwrite=overwrite)
+        self.dir = prepare_out_dir(out_dir, overwrite=overwrite, owned=RUN_FILES)
         self.queries = queries
         self.compress_level = compress_level
         (self.dir / "crops").mkdir(exist_ok=True)

@@ -15,8 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from PIL import Image
 
 from simview.errors import SimViewError
+from simview.observe import table as observe_table
 
 log = logging.getLogger(__name__)
 
@@ -71,24 +73,10 @@ def read_observations(obs_dir: Path) -> list[ObsRow]:
     Raises:
         SimViewError: when the table is missing or lacks a needed column.
     """
-    import pyarrow.parquet as pq
-
-    obs_dir = Path(obs_dir)
-    table_path = obs_dir / "observations.parquet"
-    if not table_path.is_file():
-        raise SimViewError(
-            f"no observations.parquet in {obs_dir}; pass a directory made by `simview explore`"
-        )
-    try:
-        table = pq.read_table(table_path, columns=["obs_id", "instance_id", "crop"])
-    except (KeyError, ValueError, OSError) as e:
-        raise SimViewError(
-            f"{table_path} is not an observation table with obs_id, instance_id, crop: {e}"
-        ) from None
-    d = table.to_pydict()
+    table = observe_table.read_observations(obs_dir, columns=("obs_id", "instance_id", "crop"))
+    ids, insts = table.array("obs_id", np.int64).tolist(), table.array("instance_id").tolist()
     return [
-        ObsRow(int(o), int(i), obs_dir / str(c))
-        for o, i, c in zip(d["obs_id"], d["instance_id"], d["crop"], strict=True)
+        ObsRow(int(o), int(i), c) for o, i, c in zip(ids, insts, table.files("crop"), strict=True)
     ]
 
 
@@ -125,8 +113,6 @@ def load_crops(rows: list[ObsRow], size: int) -> CropSet:
         SimViewError: with fewer than two instances (the classifier needs two), a missing or
             unreadable crop file, or instance id 0 (background).
     """
-    from PIL import Image
-
     ids = sorted({r.instance_id for r in rows})
     if len(ids) < 2:
         raise SimViewError(

@@ -19,8 +19,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -31,7 +29,7 @@ from torch import nn
 from tqdm import tqdm
 
 from simview.errors import SimViewError
-from simview.io import atomic_path, atomic_write
+from simview.io import atomic_path, atomic_write, prepare_out_dir
 from simview.train.augment import BatchAugment
 from simview.train.cache import FeatureBank, build_bank
 from simview.train.config import RESUME_FREE, FinetuneConfig
@@ -47,28 +45,6 @@ EXPORT_FORMAT = "simview-finetune/1"
 
 
 # --------------------------------------------------------------------------- small helpers
-
-
-def atomic_save(obj: Any, path: Path) -> None:
-    """``torch.save`` to a temporary file in ``path``'s directory, then ``os.replace``."""
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
-
-
-def _atomic_text(text: str, path: Path) -> None:
-    atomic_write(path, text)
-
-
-def _prepare_run_dir(run_dir: Path) -> None:
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=run_dir, prefix=".probe.")
-        os.close(fd)
-        os.unlink(tmp)
-    except OSError as e:
-        raise SimViewError(
-            f"cannot write to run directory {run_dir}: {e.strerror}; pick another --out"
-        ) from None
 
 
 def resolve_device(name: str) -> torch.device:
@@ -184,7 +160,7 @@ def finetune(
             an unknown freeze point, or a non-finite loss.
     """
     obs_dir, run_dir = Path(obs_dir), Path(run_dir)
-    _prepare_run_dir(run_dir)
+    prepare_out_dir(run_dir, reuse=True, what="run directory")
     ckpt_path, export_path = run_dir / "checkpoint.pt", run_dir / "simview.pt"
     metrics_path = run_dir / "metrics.jsonl"
     state: dict[str, Any] | None = None
@@ -246,7 +222,7 @@ def finetune(
             for line in metrics_path.read_text().splitlines():
                 if line.strip() and json.loads(line)["epoch"] <= start:
                     kept.append(line + "\n")
-        _atomic_text("".join(kept), metrics_path)
+        atomic_write(metrics_path, "".join(kept))
     elif metrics_path.exists():
         metrics_path.unlink()
 
@@ -319,18 +295,17 @@ def finetune(
         }
         with open(metrics_path, "a") as f:
             f.write(json.dumps(row) + "\n")
-        atomic_save(
-            {
-                "format": CHECKPOINT_FORMAT,
-                "epoch": epoch + 1,
-                "model": model.state_dict(),
-                "optimizer": opt.state_dict(),
-                "scheduler": sched.state_dict(),
-                "rng": _rng_state(g),
-                "config": cfg.to_dict(),
-            },
-            ckpt_path,
-        )
+        checkpoint = {
+            "format": CHECKPOINT_FORMAT,
+            "epoch": epoch + 1,
+            "model": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "scheduler": sched.state_dict(),
+            "rng": _rng_state(g),
+            "config": cfg.to_dict(),
+        }
+        with atomic_path(ckpt_path) as tmp:
+            torch.save(checkpoint, tmp)
         log.info("epoch %d/%d %s", epoch + 1, cfg.epochs, row)
         if on_epoch_end is not None:
             on_epoch_end(epoch + 1)
@@ -353,7 +328,7 @@ def finetune(
         "channels_last": channels_last,
         "config": cfg.to_dict(),
     }
-    _atomic_text(json.dumps(summary, indent=2) + "\n", run_dir / "summary.json")
+    atomic_write(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return export_path
 
 
@@ -417,21 +392,18 @@ def _export(
     def cpu(sd: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         return {k: v.detach().cpu().contiguous() for k, v in sd.items()}
 
-    atomic_save(
-        {
-            "format": EXPORT_FORMAT,
-            "base": cfg.encoder,
-            "base_weights_sha256": getattr(encoder, "weights_sha256", None),
-            "encoder": cpu(encoder.state_dict()),
-            "projector": cpu(model.projector.state_dict()),
-            "predictor": cpu(model.predictor.state_dict()),
-            "classifier": cpu(model.classifier.state_dict())
-            if model.classifier is not None
-            else None,
-            "instance_ids": list(crops.instance_ids),
-            "config": cfg.to_dict(),
-            "epoch": cfg.epochs,
-        },
-        path,
-    )
+    export = {
+        "format": EXPORT_FORMAT,
+        "base": cfg.encoder,
+        "base_weights_sha256": getattr(encoder, "weights_sha256", None),
+        "encoder": cpu(encoder.state_dict()),
+        "projector": cpu(model.projector.state_dict()),
+        "predictor": cpu(model.predictor.state_dict()),
+        "classifier": cpu(model.classifier.state_dict()) if model.classifier is not None else None,
+        "instance_ids": list(crops.instance_ids),
+        "config": cfg.to_dict(),
+        "epoch": cfg.epochs,
+    }
+    with atomic_path(path) as tmp:
+        torch.save(export, tmp)
     log.info("wrote %s", path)
