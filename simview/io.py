@@ -56,7 +56,7 @@ def atomic_write(path: Path | str, data: bytes | str) -> Path:
     return path
 
 
-def write_json(path: Path | str, obj: object, *, indent: int = 2) -> Path:
+def write_json(path: str | os.PathLike[str], obj: object, *, indent: int = 2) -> Path:
     """Write ``obj`` as JSON to ``path`` atomically; returns the path."""
     path = Path(path)
     with atomic_path(path) as tmp, open(tmp, "w") as f:
@@ -64,7 +64,7 @@ def write_json(path: Path | str, obj: object, *, indent: int = 2) -> Path:
     return path
 
 
-def write_png(path: Path | str, image: np.ndarray, compress_level: int = 1) -> Path:
+def write_png(path: str | os.PathLike[str], image: np.ndarray, compress_level: int = 1) -> Path:
     """Write an image array (uint8 (H, W, 3) RGB, (H, W) grey) as PNG atomically."""
     path = Path(path)
     with atomic_path(path) as tmp:
@@ -75,7 +75,7 @@ def write_png(path: Path | str, image: np.ndarray, compress_level: int = 1) -> P
 
 
 def prepare_out_dir(
-    out: Path | str,
+    out: str | os.PathLike[str],
     *,
     overwrite: bool = False,
     owned: Sequence[str] = (),

@@ -6,8 +6,7 @@ import os
 
 import pytest
 
-from simview.io import atomic_path, atomic_write
-from simview.observe.table import write_json
+from simview.io import atomic_path, atomic_write, write_json
 
 
 def test_atomic_write_replaces_with_usual_permissions(tmp_path):

@@ -139,6 +139,7 @@ def _json_entry(r: Any) -> dict[str, Any]:
 def _query(args: argparse.Namespace) -> int:
     from simview.memory.query import answer_queries
     from simview.memory.store import Memory
+    from simview.nav.goal import goal_context
 
     if args.top_k < 1:
         raise SimViewError(f"--top-k must be >= 1, got {args.top_k}")
@@ -155,20 +156,28 @@ def _query(args: argparse.Namespace) -> int:
         )
         matcher = KeypointMatcher(KeypointConfig(features=args.features, device=args.device))
     mem = Memory.load(args.mem_dir)
-    answers, note = answer_queries(
+    answers = answer_queries(
         mem,
         args.images,
         weights=args.weights,
         top_k=args.top_k,
         n_instances=args.top_k,
-        goals=not args.no_goal,
         batch_size=args.batch_size,
         precision=args.precision,
         verify=verify,
         matcher=matcher,
     )
+    # The navigation goal of each answer's best instance (memory retrieves, nav places goals).
+    ctx, note = goal_context(mem) if not args.no_goal else (None, "")
+    goals: dict[int, tuple[float, float, float] | None] = {}
+    if ctx is not None:
+        for a in answers:
+            iid = a.ranking.best.instance_id
+            if iid not in goals:
+                goals[iid] = ctx.goal(iid)
     lines = []
     for a in answers:
+        goal = goals.get(a.ranking.best.instance_id)
         best = a.ranking.best
         ranked: tuple[Any, ...] = a.ranking.instances
         if args.json:
@@ -178,7 +187,7 @@ def _query(args: argparse.Namespace) -> int:
                 "category": best.category,
                 "score": round(best.score, 6),
                 "position": None if best.position is None else list(best.position),
-                "goal": None if a.goal is None else list(a.goal),
+                "goal": None if goal is None else list(goal),
                 "seconds": round(a.seconds, 6),
                 "ranking": [_json_entry(r) for r in ranked],
             }
@@ -188,7 +197,7 @@ def _query(args: argparse.Namespace) -> int:
         else:
             lines.append(
                 f"{a.image}: instance {best.instance_id} ({best.category}) {_scores(best)} "
-                f"position {_fmt(best.position)} goal {_fmt(a.goal)} "
+                f"position {_fmt(best.position)} goal {_fmt(goal)} "
                 f"({a.seconds * 1000:.0f} ms)"
             )
             for rank, r in enumerate(ranked[1:], start=2):

@@ -1,11 +1,10 @@
-"""Instance memory, max-cosine retrieval and navigation goals (SimView §III-A-3, §III-C).
+"""Instance memory and max-cosine retrieval (SimView §III-A-3); goals live in simview.nav.goal.
 
 NumPy only at import time; the encoder (torch) is reached lazily through
 :mod:`simview.memory.encoding`.
 """
 
 from simview.memory.encoding import EncoderSignature
-from simview.memory.goal import navigation_goal
 from simview.memory.query import QueryAnswer, answer_queries
 from simview.memory.retrieve import (
     InstanceScores,
@@ -31,6 +30,5 @@ __all__ = [
     "Source",
     "answer_queries",
     "instance_scores",
-    "navigation_goal",
     "retrieve",
 ]

@@ -14,11 +14,14 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from simview.errors import SimViewError
+
+if TYPE_CHECKING:  # the encoder's type only; torch is imported when an encoder is built
+    from simview.models import Encoder
 
 
 @dataclass(frozen=True)
@@ -69,7 +72,7 @@ def preprocess_dict(preprocess: Any) -> dict[str, Any]:
     return _jsonable(d)  # type: ignore[no-any-return]
 
 
-def signature_of(encoder: Any) -> EncoderSignature:
+def signature_of(encoder: Encoder) -> EncoderSignature:
     """The :class:`EncoderSignature` of an ``Encoder`` (see docs/contracts.md, models)."""
     return EncoderSignature(
         name=str(encoder.name),
@@ -79,7 +82,7 @@ def signature_of(encoder: Any) -> EncoderSignature:
     )
 
 
-def build_encoder(spec: str, *, weights: Path | None = None) -> Any:
+def build_encoder(spec: str, *, weights: Path | None = None) -> Encoder:
     """Build an encoder with :func:`simview.models.build_encoder` (imports torch)."""
     from simview.models import build_encoder as _build
 
@@ -87,7 +90,7 @@ def build_encoder(spec: str, *, weights: Path | None = None) -> Any:
 
 
 def embed(
-    encoder: Any,
+    encoder: Encoder,
     images: Sequence[Path | str | np.ndarray],
     *,
     batch_size: int = 64,

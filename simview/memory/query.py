@@ -1,8 +1,10 @@
-"""Answer query images from a memory: embed, retrieve, and place a navigation goal.
+"""Answer query images from a memory: embed and retrieve (optionally verified).
 
-This is what ``simview query`` calls. The encoder is rebuilt from the memory's header
-(``encoder_spec`` and ``weights``), so a query is always embedded like the stored crops, and a
-rebuilt encoder whose weights hash differs is refused. With ``verify`` the global ranking is
+``simview query`` calls this, then places a navigation goal for each answer with
+:mod:`simview.nav.goal` (the memory stores and retrieves; it never renders nor loads scenes).
+The encoder is rebuilt from the memory's header (``encoder_spec`` and ``weights``), so a query
+is always embedded like the stored crops, and a rebuilt encoder whose weights hash differs is
+refused. With ``verify`` the global ranking is
 re-ranked by keypoint verification (:func:`simview.verify.rerank.verify_rankings`: ALIKED +
 LightGlue + RANSAC on the top-N instances' best M crops, score' = cos + λ·min(inliers, cap)/cap).
 
@@ -16,15 +18,15 @@ import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from simview.errors import SimViewError
 from simview.memory import encoding
-from simview.memory.goal import navigation_goal
 from simview.memory.retrieve import Aggregate, Ranking, retrieve
 from simview.memory.store import Memory
 
 if TYPE_CHECKING:
+    from simview.models import Encoder
     from simview.verify.keypoints import Matcher
     from simview.verify.rerank import VerifiedRanking, VerifyConfig
 
@@ -40,30 +42,17 @@ class QueryAnswer:
         ranking: ranked instances and nearest observations (a
             :class:`~simview.verify.rerank.VerifiedRanking` when verified: the same ``best``
             and ``instances``, each with ``cosine`` and ``inliers``).
-        goal: (x, y, z) navigation goal in metres for the best instance, None when none was
-            found or goals were not computed.
-        seconds: wall-clock seconds spent on this query (see the module docstring; navigation
-            goals not included).
+        seconds: wall-clock seconds spent on this query (see the module docstring).
     """
 
     image: str
     ranking: Ranking | VerifiedRanking
-    goal: tuple[float, float, float] | None
     seconds: float = 0.0
 
     @property
     def verified(self) -> bool:
         """Whether the ranking was re-ranked by keypoint verification."""
         return not isinstance(self.ranking, Ranking)
-
-
-@dataclass
-class GoalContext:
-    """What goal placement needs: the scene, its free-space map and a renderer."""
-
-    scene: Any
-    free_space: Any
-    renderer: Any
 
 
 def check_images(images: Sequence[Path | str]) -> list[Path]:
@@ -88,7 +77,7 @@ def check_images(images: Sequence[Path | str]) -> list[Path]:
     return out
 
 
-def memory_encoder(memory: Memory, weights: Path | None = None) -> Any:
+def memory_encoder(memory: Memory, weights: Path | None = None) -> Encoder:
     """Rebuild the memory's encoder from its header and check it matches.
 
     Args:
@@ -110,45 +99,21 @@ def memory_encoder(memory: Memory, weights: Path | None = None) -> Any:
     return enc
 
 
-def goal_context(memory: Memory) -> tuple[GoalContext | None, str]:
-    """Load the scene and free-space map a memory's sources point to.
-
-    Returns:
-        (context, "") or (None, a one-line note why goals cannot be computed).
-    """
-    srcs = memory.header.sources
-    scene_dir = next((s.scene_dir for s in srcs if s.scene_dir), None)
-    fs_dir = next((s.free_space_dir for s in srcs if s.free_space_dir), None)
-    if scene_dir is None:
-        return None, "no scene directory recorded (e.g. imported data); goals skipped"
-    if not Path(scene_dir).exists():
-        return None, f"scene {scene_dir} is not available; goals skipped"
-    if fs_dir is None or not (Path(fs_dir) / "free_space.npy").is_file():
-        return None, "no free-space map recorded with the observations; goals skipped"
-    from simview.observe.freespace import FreeSpace
-    from simview.render import Renderer
-    from simview.scene.hm3d_io import load_scene
-
-    scene = load_scene(scene_dir)
-    return GoalContext(scene, FreeSpace.load(fs_dir), Renderer(scene, shading=False)), ""
-
-
 def answer_queries(
     memory: Memory,
     images: Sequence[Path | str],
     *,
-    encoder: Any = None,
+    encoder: Encoder | None = None,
     weights: Path | None = None,
     top_k: int = 5,
     n_instances: int | None = None,
     aggregate: Aggregate = "max",
-    goals: bool = True,
     batch_size: int = 64,
     precision: str = "auto",
     verify: VerifyConfig | None = None,
     matcher: Matcher | None = None,
-) -> tuple[list[QueryAnswer], str]:
-    """Retrieve the instance for each query image and, optionally, its navigation goal.
+) -> list[QueryAnswer]:
+    """Retrieve the instance for each query image.
 
     Args:
         memory: the instance memory.
@@ -159,7 +124,6 @@ def answer_queries(
         top_k: nearest observations per query.
         n_instances: ranked instances per query (None = all).
         aggregate: ``"max"`` (paper) or ``"mean"``.
-        goals: compute navigation goals.
         batch_size: images per forward pass.
         precision: ``"auto"``, ``"fp32"`` or ``"bf16"``.
         verify: re-rank each ranking's first ``verify.top_n`` instances by keypoint
@@ -169,7 +133,7 @@ def answer_queries(
             :class:`~simview.verify.keypoints.KeypointMatcher`).
 
     Returns:
-        (one answer per image, a note; the note is non-empty when goals were skipped).
+        One answer per image, in order.
 
     Raises:
         SimViewError: unreadable images, a mismatching encoder, or (with ``verify``) a memory
@@ -206,18 +170,7 @@ def answer_queries(
         if n_instances is not None:
             ver = [replace(v, instances=v.instances[:n_instances]) for v in ver]
         rankings = ver
-    note = ""
-    ctx: GoalContext | None = None
-    if goals:
-        ctx, note = goal_context(memory)
-    cache: dict[int, tuple[float, float, float] | None] = {}
-    out = []
-    for img, r, sec in zip(images, rankings, seconds, strict=True):
-        goal = None
-        if ctx is not None:
-            iid = r.best.instance_id
-            if iid not in cache:
-                cache[iid] = navigation_goal(ctx.scene, ctx.free_space, iid, ctx.renderer)
-            goal = cache[iid]
-        out.append(QueryAnswer(str(img), r, goal, float(sec)))
-    return out, note
+    return [
+        QueryAnswer(str(img), r, float(sec))
+        for img, r, sec in zip(images, rankings, seconds, strict=True)
+    ]

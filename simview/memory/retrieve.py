@@ -13,12 +13,16 @@ segments; there is no Python loop over instances or vectors.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from simview.errors import SimViewError
+from simview.memory.encoding import EncoderSignature
 from simview.memory.store import Memory
+
+if TYPE_CHECKING:
+    from simview.models import Encoder
 
 Aggregate = Literal["max", "mean"]
 
@@ -254,7 +258,7 @@ def retrieve(
     top_k: int = 5,
     aggregate: Aggregate = "max",
     n_instances: int | None = None,
-    encoder: Any = None,
+    encoder: Encoder | EncoderSignature | None = None,
 ) -> list[Ranking]:
     """Rank the memory's instances for each query (SimView §III-C, eqs. 2–3).
 

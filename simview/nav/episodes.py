@@ -1,22 +1,11 @@
 """InstanceImageNav-style episodes on a home's free-space map (Krantz et al., 2022).
 
 An episode is a start pose (a free cell's centre on the floor + a yaw), a goal instance of one
-of the six goal categories and one goal image of it. Definitions used here and by
-:mod:`simview.nav.navigate`:
-
-- **distance to an object** is *horizontal*: the x–z distance from a floor position to the
-  object's triangles projected onto the floor plane (0 inside the footprint), computed exactly
-  (:func:`surface_distance_xz`) — a ground robot's distance to an object, whatever its height;
-- **visible from a position**: rays cast from the camera at ``camera_height`` above the floor
-  towards ``n_samples`` points on the object (centroids of area-weighted triangles,
-  :func:`simview.memory.goal.instance_samples`) hit the object first for at least a fraction
-  ``min_visible`` of them (≥ 1 ray); all directions count (the robot may turn);
-- **goal region** of an instance: the free cells within ``success_distance`` (1.0 m) of it from
-  whose centre it is visible;
-- **geodesic start distance**: 8-connected shortest-path length on the free grid
-  (:func:`simview.nav.astar.distance_field`, no corner cutting) from the start cell to the
-  nearest goal-region cell, times the cell size; episodes keep starts with
-  ``min_distance ≤ d ≤ max_distance`` (1.5–15 m).
+of the six goal categories and one goal image of it. Distance, visibility and the goal region
+are defined in :mod:`simview.nav.goal`; the **geodesic start distance** is the 8-connected
+shortest-path length on the free grid (:func:`simview.nav.astar.distance_field`, no corner
+cutting) from the start cell to the nearest goal-region cell, times the cell size; episodes keep
+starts with ``min_distance ≤ d ≤ max_distance`` (1.5–15 m).
 
 For each goal instance, ``per_instance`` starts are drawn uniformly among the eligible free cells
 with ``numpy.random.default_rng([seed, instance_id])`` (yaw uniform in [0, 360)), so an instance's
@@ -28,6 +17,7 @@ an existing query directory (``queries_dir``). The episode directory (docs/navig
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import math
@@ -40,39 +30,20 @@ from typing import Any
 import numpy as np
 
 from simview.errors import SimViewError
-from simview.io import atomic_write
+from simview.io import atomic_write, prepare_out_dir, write_png
 from simview.nav.astar import distance_field
+from simview.nav.goal import GoalConfig, goal_region, instance_triangles, surface_distance_xz
+from simview.observe.crops import crop_square, square_box
+from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space
+from simview.observe.queries import QueryConfig, exploration_points_for, sample_views
+from simview.observe.table import read_queries
+from simview.render.raycast import Renderer
+from simview.scene.hm3d_io import load_scene
 from simview.scene.types import GOAL_CATEGORIES, Scene
 
 log = logging.getLogger(__name__)
 
 FORMAT = "simview-episodes/1"
-
-
-@dataclass(frozen=True)
-class GoalConfig:
-    """Goal-region / success geometry (shared by episodes and navigation).
-
-    Attributes:
-        success_distance: largest horizontal distance to the object's surface in metres.
-        camera_height: eye height above the floor for the visibility test, metres.
-        n_samples: sample points on the object for the visibility test.
-        min_visible: fraction of the sample rays (≥ 1) that must hit the object first.
-    """
-
-    success_distance: float = 1.0
-    camera_height: float = 1.31
-    n_samples: int = 64
-    min_visible: float = 0.1
-
-    def __post_init__(self) -> None:
-        """Reject impossible settings."""
-        if not self.success_distance > 0:
-            raise SimViewError(f"success distance must be > 0 m, got {self.success_distance}")
-        if not self.camera_height > 0:
-            raise SimViewError(f"camera height must be > 0 m, got {self.camera_height}")
-        if self.n_samples < 1 or not 0 < self.min_visible <= 1:
-            raise SimViewError("n_samples must be >= 1 and min_visible in (0, 1]")
 
 
 @dataclass(frozen=True)
@@ -135,163 +106,6 @@ class Episode:
     start_distance: float
 
 
-# ------------------------------------------------------------------------------- geometry
-
-
-def instance_triangles(scene: Scene, instance_id: int) -> np.ndarray:
-    """(T, 3, 3) float64 triangles of an instance (empty when it has none)."""
-    sel = np.flatnonzero(scene.face_instance == int(instance_id))
-    return scene.vertices[scene.faces[sel]].astype(np.float64)
-
-
-def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distances (P, T) from points p (P, 2) to segments a→b (T, 2)."""
-    ab = b - a  # (T, 2)
-    ap = p[:, None, :] - a[None]  # (P, T, 2)
-    den = np.maximum((ab * ab).sum(-1), 1e-18)
-    t = np.clip((ap * ab[None]).sum(-1) / den, 0.0, 1.0)
-    d = ap - t[..., None] * ab[None]
-    return np.sqrt((d * d).sum(-1))  # type: ignore[no-any-return]
-
-
-def surface_distance_xz(
-    points: np.ndarray, triangles: np.ndarray, chunk: int = 1 << 21
-) -> np.ndarray:
-    """Exact horizontal distance from floor points to the floor projection of triangles.
-
-    Args:
-        points: (P, 2) float (x, z) in metres.
-        triangles: (T, 3, 3) float triangles in metres (y is dropped).
-        chunk: most point × triangle pairs per step.
-
-    Returns:
-        (P,) float64 distances in metres (0 inside a projected triangle; inf when T = 0).
-    """
-    p = np.asarray(points, np.float64).reshape(-1, 2)
-    tri = np.asarray(triangles, np.float64)[:, :, [0, 2]]  # (T, 3, 2)
-    out = np.full(len(p), np.inf)
-    if len(tri) == 0 or len(p) == 0:
-        return out
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    area2 = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
-    step = max(1, chunk // max(len(tri), 1))
-    for s in range(0, len(p), step):
-        q = p[s : s + step]
-        d = np.minimum(np.minimum(_seg_dist(q, a, b), _seg_dist(q, b, c)), _seg_dist(q, c, a))
-
-        def cross(u: np.ndarray, v: np.ndarray, q: np.ndarray = q) -> np.ndarray:
-            return (v[None, :, 0] - u[None, :, 0]) * (q[:, None, 1] - u[None, :, 1]) - (
-                v[None, :, 1] - u[None, :, 1]
-            ) * (q[:, None, 0] - u[None, :, 0])
-
-        sgn = np.sign(area2)[None]
-        inside = (
-            (np.abs(area2)[None] > 1e-12)
-            & (cross(a, b) * sgn >= 0)
-            & (cross(b, c) * sgn >= 0)
-            & (cross(c, a) * sgn >= 0)
-        )
-        d[inside] = 0.0
-        out[s : s + step] = d.min(axis=1)
-    return out
-
-
-def visible_from(
-    scene: Scene,
-    renderer: Any,
-    instance_id: int,
-    xz: np.ndarray,
-    floor_y: float,
-    goal: GoalConfig,
-    samples: np.ndarray | None = None,
-    batch: int = 512,
-) -> np.ndarray:
-    """Whether an instance is visible from the camera above floor points (see module docstring).
-
-    Args:
-        scene: the map.
-        renderer: a :class:`~simview.render.Renderer` of ``scene``.
-        instance_id: the object.
-        xz: (P, 2) floor positions (x, z) in metres.
-        floor_y: floor height in metres.
-        goal: camera height, samples, visible fraction.
-        samples: (S, 3) points on the object (default: :func:`instance_samples`, seed 0).
-        batch: positions per ray-cast call.
-
-    Returns:
-        (P,) bool.
-    """
-    from simview.memory.goal import instance_samples
-
-    pts = samples if samples is not None else instance_samples(scene, instance_id, goal.n_samples)
-    p = np.asarray(xz, np.float64).reshape(-1, 2)
-    out = np.zeros(len(p), bool)
-    if len(pts) == 0 or len(p) == 0:
-        return out
-    need = max(1, math.ceil(goal.min_visible * len(pts)))
-    eye_y = floor_y + goal.camera_height
-    for s in range(0, len(p), batch):
-        q = p[s : s + batch]
-        eyes = np.stack([q[:, 0], np.full(len(q), eye_y), q[:, 1]], axis=1)
-        d = pts[None] - eyes[:, None]
-        d /= np.maximum(np.linalg.norm(d, axis=2, keepdims=True), 1e-9)
-        hits = renderer.cast(np.repeat(eyes, len(pts), axis=0), d.reshape(-1, 3))
-        face = hits.face.reshape(len(q), len(pts))
-        inst = np.where(face >= 0, scene.face_instance[np.maximum(face, 0)], 0)
-        out[s : s + batch] = (inst == instance_id).sum(axis=1) >= need
-    return out
-
-
-def goal_region(
-    scene: Scene, free_space: Any, instance_id: int, renderer: Any, goal: GoalConfig
-) -> np.ndarray:
-    """Free cells within ``success_distance`` of the instance from which it is visible.
-
-    Returns:
-        (n, 2) int64 cells (row, col), row-major order; empty when there is none.
-    """
-    tri = instance_triangles(scene, instance_id)
-    if len(tri) == 0:
-        return np.zeros((0, 2), np.int64)
-    lo = tri.reshape(-1, 3).min(0) - goal.success_distance
-    hi = tri.reshape(-1, 3).max(0) + goal.success_distance
-    r0, c0 = free_space.world_to_cell(lo[0], lo[2])
-    r1, c1 = free_space.world_to_cell(hi[0], hi[2])
-    rows, cols = free_space.shape
-    r0, r1 = max(int(r0), 0), min(int(r1), rows - 1)
-    c0, c1 = max(int(c0), 0), min(int(c1), cols - 1)
-    if r0 > r1 or c0 > c1:
-        return np.zeros((0, 2), np.int64)
-    sub = free_space.grid[r0 : r1 + 1, c0 : c1 + 1]
-    rr, cc = np.nonzero(sub)
-    rr, cc = rr + r0, cc + c0
-    x, z = free_space.cell_to_world(rr, cc)
-    xz = np.stack([x, z], axis=1)
-    near = surface_distance_xz(xz, tri) <= goal.success_distance
-    rr, cc, xz = rr[near], cc[near], xz[near]
-    vis = visible_from(scene, renderer, instance_id, xz, free_space.floor_y, goal)
-    return np.stack([rr[vis], cc[vis]], axis=1).astype(np.int64)
-
-
-def check_success(
-    scene: Scene,
-    renderer: Any,
-    instance_id: int,
-    position_xz: tuple[float, float],
-    floor_y: float,
-    goal: GoalConfig,
-) -> tuple[bool, float, bool]:
-    """InstanceImageNav success at a stop position.
-
-    Returns:
-        (success, horizontal distance to the object's surface in metres, visible).
-    """
-    p = np.asarray([position_xz], np.float64)
-    dist = float(surface_distance_xz(p, instance_triangles(scene, instance_id))[0])
-    vis = bool(visible_from(scene, renderer, instance_id, p, floor_y, goal)[0])
-    return bool(dist <= goal.success_distance and vis), dist, vis
-
-
 # ------------------------------------------------------------------------------- homes
 
 
@@ -301,7 +115,7 @@ class Home:
 
     scene: Scene
     scene_dir: Path
-    free_space: Any
+    free_space: FreeSpace
     obs_dir: Path | None
     points: np.ndarray
 
@@ -317,10 +131,6 @@ def load_home(home: Path) -> Home:
     Raises:
         SimViewError: when it is neither, or the scene is not available.
     """
-    from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space
-    from simview.observe.queries import exploration_points_for
-    from simview.scene.hm3d_io import load_scene
-
     h = Path(home).expanduser().resolve()
     if not h.exists():
         raise SimViewError(f"home {h} does not exist; pass an observation or scene directory")
@@ -352,33 +162,31 @@ def load_home(home: Path) -> Home:
 
 
 def _query_rows(queries_dir: Path) -> dict[int, list[tuple[str, str]]]:
-    import pyarrow.parquet as pq
-
-    t = queries_dir / "queries.parquet"
-    if not t.is_file():
-        raise SimViewError(f"{queries_dir}: no queries.parquet; pass a `simview queries` directory")
-    tab = pq.read_table(t).to_pydict()
+    """Instance id → (goal image, crop) absolute paths of a query directory's rows."""
+    t = read_queries(queries_dir, columns=("instance_id", "image", "crop"))
     out: dict[int, list[tuple[str, str]]] = {}
-    for iid, img, crop in zip(tab["instance_id"], tab["image"], tab["crop"], strict=True):
-        out.setdefault(int(iid), []).append(
-            (str((queries_dir / img).resolve()), str((queries_dir / crop).resolve()))
-        )
+    images, crops = t.files("image"), t.files("crop")
+    for iid, img, crop in zip(t.array("instance_id").tolist(), images, crops, strict=True):
+        out.setdefault(int(iid), []).append((str(img.resolve()), str(crop.resolve())))
     return out
 
 
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    atomic_write(path, data)
+#: What an episode run writes (removed, in this order, by ``overwrite``).
+EPISODE_FILES = (
+    "episodes.json",
+    "regions.npz",
+    "free_space.npy",
+    "free_space.json",
+    "free_space.png",
+    "images/*.png",
+    "crops/*.png",
+)
 
 
 def _prepare(out: Path, overwrite: bool) -> Path:
     out = Path(out).expanduser().resolve()
-    if out.exists() and any(out.iterdir()):
-        if not overwrite:
-            raise SimViewError(f"{out} is not empty; choose another --out or pass --overwrite")
-        if not (out / "episodes.json").is_file():
-            raise SimViewError(f"{out} is not an episode directory; refusing to overwrite it")
-        shutil.rmtree(out)
-    (out / "images").mkdir(parents=True, exist_ok=True)
+    prepare_out_dir(out, overwrite=overwrite, owned=EPISODE_FILES, marker="episodes.json")
+    (out / "images").mkdir(exist_ok=True)
     (out / "crops").mkdir(exist_ok=True)
     return out
 
@@ -406,11 +214,6 @@ def make_episodes(
     Raises:
         SimViewError: bad home, bad output directory, or no episode could be made.
     """
-    from simview.observe.crops import crop_square, square_box
-    from simview.observe.queries import QueryConfig, sample_views
-    from simview.observe.table import write_png
-    from simview.render import Renderer
-
     cfg = cfg or EpisodeConfig()
     t0 = time.perf_counter()
     h = load_home(home)
@@ -492,7 +295,7 @@ def make_episodes(
     starts = np.array([[e["start_position"][0], e["start_position"][2]] for e in episodes])
     fs.save_png(out / "free_space.png", starts)
     buf = _npz_bytes(regions)
-    _atomic_bytes(out / "regions.npz", buf)
+    atomic_write(out / "regions.npz", buf)
     doc: dict[str, Any] = {
         "format": FORMAT,
         "scene": scene.name,
@@ -524,13 +327,11 @@ def make_episodes(
         "seconds": round(time.perf_counter() - t0, 3),
         "episodes": episodes,
     }
-    _atomic_bytes(out / "episodes.json", (json.dumps(doc, indent=1) + "\n").encode())
+    atomic_write(out / "episodes.json", json.dumps(doc, indent=1) + "\n")
     return doc
 
 
 def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
-    import io
-
     b = io.BytesIO()
     np.savez(b, **arrays)  # type: ignore[arg-type]
     return b.getvalue()
@@ -551,7 +352,7 @@ class EpisodeSet:
     dir: Path
     doc: dict[str, Any]
     episodes: list[Episode]
-    free_space: Any
+    free_space: FreeSpace
     regions: dict[int, np.ndarray]
 
     @property
@@ -567,8 +368,6 @@ def load_episodes(ep_dir: Path) -> EpisodeSet:
         SimViewError: a missing or malformed file, or an episode whose start is not in free
             space (one line naming the episode).
     """
-    from simview.observe.freespace import FreeSpace
-
     d = Path(ep_dir).expanduser().resolve()
     p = d / "episodes.json"
     if not p.is_file():

@@ -19,9 +19,12 @@ from typing import Any
 import numpy as np
 
 from simview.errors import SimViewError
+from simview.nav.navigate import read_run
+from simview.observe.freespace import FreeSpace
 
 
 def _plt() -> Any:
+    # matplotlib is slow to import and needs its backend chosen first: only when drawing.
     import matplotlib
 
     matplotlib.use("Agg")
@@ -61,8 +64,6 @@ def episode_map(record: dict[str, Any], ep_dir: Path, path: Path, *, dpi: int = 
     Returns:
         ``path``.
     """
-    from simview.observe.freespace import FreeSpace
-
     plt = _plt()
     fs = FreeSpace.load(ep_dir)
     doc = json.loads((Path(ep_dir) / "episodes.json").read_text())
@@ -158,8 +159,6 @@ def navigation_section(
     Raises:
         SimViewError: a run directory without results.
     """
-    from simview.nav.navigate import read_run
-
     rows: list[tuple[str, ...]] = []
     results: dict[tuple[str, str], dict[str, Any]] = {}
     figures: list[tuple[Path, str]] = []

@@ -38,16 +38,18 @@ from typing import Any
 import numpy as np
 
 from simview.errors import SimViewError
-from simview.io import atomic_write
+from simview.io import atomic_write, prepare_out_dir
+from simview.memory import encoding
+from simview.memory.query import memory_encoder
+from simview.memory.retrieve import retrieve
+from simview.memory.store import Memory
 from simview.nav.astar import astar, distance_field
-from simview.nav.episodes import (
-    EpisodeSet,
-    GoalConfig,
-    check_success,
-    goal_region,
-    load_episodes,
-)
+from simview.nav.episodes import EpisodeSet, load_episodes
+from simview.nav.goal import GoalConfig, check_success, goal_region
 from simview.nav.metrics import spl, summarise
+from simview.observe.freespace import FreeSpace
+from simview.render.raycast import Renderer
+from simview.scene.hm3d_io import load_scene
 
 log = logging.getLogger(__name__)
 
@@ -124,7 +126,7 @@ class Plan:
 
 
 def plan_to_instances(
-    free_space: Any,
+    free_space: FreeSpace,
     start_cell: tuple[int, int],
     ranked_ids: Sequence[int],
     region_of: Callable[[int], np.ndarray],
@@ -164,7 +166,7 @@ def plan_to_instances(
     return None
 
 
-def _waypoints(free_space: Any, cells: list[tuple[int, int]]) -> list[list[float]]:
+def _waypoints(free_space: FreeSpace, cells: list[tuple[int, int]]) -> list[list[float]]:
     """World (x, z) of the path's end points and turns (straight runs collapsed)."""
     if not cells:
         return []
@@ -184,9 +186,10 @@ def _waypoints(free_space: Any, cells: list[tuple[int, int]]) -> list[list[float
 
 
 def _rankings(
-    memory: Any, crops: list[str], cfg: NavConfig
+    memory: Memory, crops: list[str], cfg: NavConfig
 ) -> tuple[list[list[int]], list[float], dict[str, Any]]:
     """Ranked instance ids per query, per-query latency (s) and details."""
+    # Keypoint verification is an optional extra (torch + LightGlue); imported only when used.
     from simview.verify.keypoints import KeypointConfig, KeypointMatcher
     from simview.verify.rerank import (
         VerifyConfig,
@@ -206,10 +209,6 @@ def _rankings(
         assert matcher is not None
         res = keypoint_rankings(memory, crops, cfg.verify_views, matcher)
         return [r.ids() for r in res], [r.seconds for r in res], {"keypoints": matcher.describe()}
-    from simview.memory import encoding
-    from simview.memory.query import memory_encoder
-    from simview.memory.retrieve import retrieve
-
     enc = memory_encoder(memory)
     t0 = time.perf_counter()
     q = encoding.embed(enc, crops, batch_size=cfg.batch_size)
@@ -229,7 +228,7 @@ def _rankings(
 
 
 def navigate_home(
-    memory: Any,
+    memory: Memory,
     episodes: EpisodeSet,
     cfg: NavConfig,
     *,
@@ -249,9 +248,6 @@ def navigate_home(
     Raises:
         SimViewError: the memory is of another scene, or a goal instance is missing from the map.
     """
-    from simview.render import Renderer
-    from simview.scene.hm3d_io import load_scene
-
     say = progress or (lambda s: None)
     scenes = {s.scene for s in memory.header.sources}
     if episodes.scene not in scenes:
@@ -350,10 +346,6 @@ def summary(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return s
 
 
-def _write(path: Path, text: str) -> None:
-    atomic_write(path, text)
-
-
 def run_navigation(
     mem_dirs: Sequence[Path],
     ep_dirs: Sequence[Path],
@@ -379,8 +371,6 @@ def run_navigation(
     Raises:
         SimViewError: mismatched arguments or any bad input (before anything is written).
     """
-    from simview.memory.store import Memory
-
     cfg = cfg or NavConfig()
     if len(mem_dirs) != len(ep_dirs) or not mem_dirs:
         raise SimViewError(
@@ -407,7 +397,7 @@ def run_navigation(
             "encoder": mem.header.encoder,
         }
         details[eps.scene] = det
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_out_dir(out, reuse=True, what="run directory")
     doc: dict[str, Any] = {
         "format": FORMAT,
         "method": cfg.label,
@@ -427,8 +417,8 @@ def run_navigation(
             "overall": "episodes of all homes pooled",
         },
     }
-    _write(out / "episodes.jsonl", "".join(json.dumps(r) + "\n" for r in all_recs))
-    _write(out / "results.json", json.dumps(doc, indent=1) + "\n")
+    atomic_write(out / "episodes.jsonl", "".join(json.dumps(r) + "\n" for r in all_recs))
+    atomic_write(out / "results.json", json.dumps(doc, indent=1) + "\n")
     return doc
 
 

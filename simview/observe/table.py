@@ -230,7 +230,7 @@ class ObservationTable:
         """One column as a Python list."""
         return list(self.table.column(name).to_pylist())
 
-    def array(self, name: str, dtype: npt.DTypeLike = None) -> np.ndarray:
+    def array(self, name: str, dtype: npt.DTypeLike | None = None) -> np.ndarray:
         """One numeric column as a NumPy array (of ``dtype`` when given)."""
         return np.asarray(self.table.column(name).to_numpy(), dtype=dtype)
 

@@ -6,8 +6,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from simview.cli.main import main
-from simview.memory.goal import instance_samples
 from simview.memory.store import FORMAT_VERSION, Memory
+from simview.nav.goal import instance_samples
 from simview.observe.freespace import FreeSpace
 from simview.render import Renderer
 

@@ -11,7 +11,7 @@ from memory_helpers import FakeEncoder
 
 from simview import __version__
 from simview.errors import SimViewError
-from simview.memory import store
+from simview.memory import files
 from simview.memory.store import FORMAT_VERSION, Memory
 
 
@@ -139,7 +139,7 @@ def test_crash_mid_write_keeps_old_memory(tiny_obs, tmp_path, fake_models, monke
     old.save(out)
     new = Memory.build(obs, FakeEncoder(), dtype="float16")
     calls = {"n": 0}
-    real = store._write_parquet
+    real = files._write_parquet
 
     def crash(table, path):
         calls["n"] += 1
@@ -147,7 +147,7 @@ def test_crash_mid_write_keeps_old_memory(tiny_obs, tmp_path, fake_models, monke
             raise OSError("disk on fire")
         real(table, path)
 
-    monkeypatch.setattr(store, "_write_parquet", crash)
+    monkeypatch.setattr(files, "_write_parquet", crash)
     with pytest.raises(OSError, match="disk on fire"):
         new.save(out)
     assert calls["n"] == 2
@@ -168,10 +168,10 @@ def test_crash_between_renames_is_recovered(tiny_obs, tmp_path, fake_models, mon
             raise KeyboardInterrupt  # the process dies after renaming the old one away
         real(src, dst)
 
-    monkeypatch.setattr(store.os, "rename", crash)
+    monkeypatch.setattr(files.os, "rename", crash)
     with pytest.raises(KeyboardInterrupt):
         new.save(out)
-    monkeypatch.setattr(store.os, "rename", real)
+    monkeypatch.setattr(files.os, "rename", real)
     _same(old, Memory.load(out))
 
     # A hard kill leaves no handler to run: only .mem.old-* is there. load() restores it.
