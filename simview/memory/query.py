@@ -15,10 +15,13 @@ number of images, plus, when verifying, that image's own verification wall-clock
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from PIL import Image, UnidentifiedImageError
 
 from simview.errors import SimViewError
 from simview.memory import encoding
@@ -61,8 +64,6 @@ def check_images(images: Sequence[Path | str]) -> list[Path]:
     Raises:
         SimViewError: naming the first file that is missing or not a decodable image.
     """
-    from PIL import Image, UnidentifiedImageError
-
     out = []
     for p in images:
         path = Path(p).expanduser()
@@ -139,9 +140,8 @@ def answer_queries(
         SimViewError: unreadable images, a mismatching encoder, or (with ``verify``) a memory
             without crop files, before anything is computed.
     """
-    import time
-
     paths = check_images(images)
+    # Keypoint verification is an optional extra (torch + LightGlue): imported only when asked.
     if verify is not None:
         from simview.verify.rerank import check_memory_crops
 
@@ -161,8 +161,6 @@ def answer_queries(
     per = (time.perf_counter() - t0) / max(len(paths), 1)
     seconds = [per] * len(paths)
     if verify is not None:
-        from dataclasses import replace
-
         from simview.verify.rerank import verify_rankings
 
         ver = verify_rankings(memory, [str(p) for p in paths], q, rankings, verify, matcher)

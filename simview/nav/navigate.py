@@ -9,7 +9,7 @@ For each episode of an episode directory (:mod:`simview.nav.episodes`):
    ``method = "keypoints"`` is the matching-only baseline
    (:func:`simview.verify.rerank.keypoint_rankings`);
 2. **goal**: the goal region of the retrieved instance (free cells within 1.0 m of its surface
-   that see it, :func:`simview.nav.episodes.goal_region`); the goal is its cell nearest to the
+   that see it, :func:`simview.nav.goal.goal_region`); the goal is its cell nearest to the
    start along the free grid. When the region is empty or unreachable, the next ranked instance
    is tried (at most ``max_fallback`` of them; the rank used is recorded);
 3. **plan and follow**: A* on the free-space grid (8-connected, no corner cutting; the grid
