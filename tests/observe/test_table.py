@@ -10,7 +10,11 @@ from simview.observe.table import (
     OBS_SCHEMA,
     QUERY_SCHEMA,
     ObservationRecord,
+    ObservationTable,
     ObservationWriter,
+    QueryTable,
+    read_observations,
+    read_queries,
     read_table,
     write_table,
 )
@@ -79,3 +83,45 @@ def test_read_table_rejects_foreign_tables(tmp_path):
     with pytest.raises(SimViewError, match="does not exist"):
         read_table(tmp_path / "nothing.parquet")
     assert pq.read_table(tmp_path / "observations.parquet").num_rows == 2
+
+
+def _obs_and_queries(tmp_path):
+    w = ObservationWriter(tmp_path / "obs")
+    w.add(rec(0, w.write_crop("a", np.ones((8, 8, 3), np.uint8))))
+    w.finish(instances={}, summary={})
+    q = ObservationWriter(tmp_path / "q", queries=True)
+    c = q.write_crop("a", np.ones((8, 8, 3), np.uint8))
+    im = q.write_crop("a", np.ones((16, 16, 3), np.uint8), folder="images")
+    q.add(rec(0, c, visibility=0.5, image=im))
+    q.finish(instances={}, summary={})
+    return tmp_path / "obs", tmp_path / "q"
+
+
+def test_typed_readers(tmp_path):
+    obs, qdir = _obs_and_queries(tmp_path)
+    t = read_observations(obs, check_crops=True)
+    assert isinstance(t, ObservationTable) and not isinstance(t, QueryTable)
+    assert t.dir == obs and t.path == obs / "observations.parquet" and len(t) == t.num_rows == 1
+    assert t.array("instance_id", np.int64).tolist() == [10] and t.values("category") == ["chair"]
+    assert t.files() == [obs / "crops" / "a.png"]
+    q = read_queries(qdir)
+    assert isinstance(q, QueryTable) and q.files("image") == [qdir / "images" / "a.png"]
+    assert q.array("visibility").tolist() == [pytest.approx(0.5)]
+    # the parquet file itself works too; each reader wants its own table
+    assert read_queries(qdir / "queries.parquet").dir == qdir
+    with pytest.raises(SimViewError, match="no observations.parquet"):
+        read_observations(qdir)
+    with pytest.raises(SimViewError, match="no queries.parquet"):
+        read_queries(obs)
+
+
+def test_typed_readers_columns_and_crops(tmp_path):
+    obs, _ = _obs_and_queries(tmp_path)
+    t = read_observations(obs, columns=("obs_id", "crop"), optional=("category", "nothing"))
+    assert t.column_names == ["obs_id", "crop", "category"]
+    with pytest.raises(SimViewError, match=r"lacks columns \['nothing'\]"):
+        read_observations(obs, columns=("obs_id", "nothing"))
+    (obs / "crops" / "a.png").unlink()
+    assert len(read_observations(obs)) == 1
+    with pytest.raises(SimViewError, match="missing crops: .*a.png does not exist"):
+        read_observations(obs, check_crops=True)
