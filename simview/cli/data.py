@@ -112,9 +112,9 @@ def _run_import(args: argparse.Namespace) -> int:
 
 
 def _count(obs_dir: Path) -> int:
-    from simview.observe.table import read_observations
+    from simview.observe.table import read_table  # an observation or a query directory
 
-    return read_observations(obs_dir).num_rows
+    return int(read_table(obs_dir).num_rows)
 
 
 def _run_frames(args: argparse.Namespace) -> int:
