@@ -112,7 +112,7 @@ def _run_import(args: argparse.Namespace) -> int:
 
 
 def _count(obs_dir: Path) -> int:
-    from simview.observe.table import read_table
+    from simview.observe.table import read_table  # an observation or a query directory
 
     return int(read_table(obs_dir).num_rows)
 
