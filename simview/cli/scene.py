@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -10,9 +11,7 @@ from simview.cli.common import parse_size, parse_vec3, positive
 from simview.errors import SimViewError
 
 if TYPE_CHECKING:
-    import numpy as np
-
-    from simview.render import Camera, Frame, Pose
+    from simview.render import Pose
     from simview.scene.types import Scene
 
 #: A view is refused when more than this share of its pixels is empty, too near or back-facing.
@@ -66,14 +65,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def _generate(args: argparse.Namespace) -> int:
-    import dataclasses
-
     from simview.scene.generate import generate_home
     from simview.scene.hm3d_io import write_scene
 
     scene = generate_home(args.seed)
     if args.name:
-        scene = dataclasses.replace(scene, name=args.name)
+        scene = replace(scene, name=args.name)
     out = write_scene(scene, args.out)
     print(
         f"wrote {scene.name} ({len(scene.faces)} triangles, "
@@ -110,6 +107,7 @@ def _info(args: argparse.Namespace) -> int:
 
 def _render(args: argparse.Namespace) -> int:
     from simview.render import Camera, Pose, Renderer
+    from simview.render.images import bad_pixel_share, depth_mm, instance_colors, save_png
     from simview.scene.hm3d_io import load_scene
 
     w, h = args.size
@@ -127,12 +125,24 @@ def _render(args: argparse.Namespace) -> int:
     _check_inside_bounds(scene, pose)
     frame = Renderer(scene, shading=not args.no_shading).render(cam, pose)
     if not args.no_check:
-        _check_view(scene, cam, pose, frame)
-    _save_png(args.out, frame.rgb)
+        share = bad_pixel_share(scene, cam, pose, frame, NEAR_M)
+        if share > MAX_BAD_SHARE:
+            p = pose.position
+            raise SimViewError(
+                f"pose ({p[0]:g}, {p[1]:g}, {p[2]:g}) looks inside geometry or out of the scene: "
+                f"{share:.0%} of pixels see nothing, are nearer than {NEAR_M * 100:.0f} cm or "
+                "see the inside of a surface; move the camera into free space (or pass --no-check)"
+            )
+    outputs = [(args.out, frame.rgb)]
     if args.depth is not None:
-        _save_png(args.depth, _depth_mm(frame.depth))
+        outputs.append((args.depth, depth_mm(frame.depth)))
     if args.instances is not None:
-        _save_png(args.instances, _instance_colors(scene, frame.instance))
+        outputs.append((args.instances, instance_colors(scene, frame.instance)))
+    for path, image in outputs:
+        try:
+            save_png(path, image)
+        except OSError as e:
+            raise SimViewError(f"cannot write {path}: {e}") from None
     ids = {int(i) for i in frame.instance.reshape(-1)} - {0}
     print(f"wrote {args.out} ({w}x{h}, {len(ids)} instances visible)")
     return 0
@@ -147,73 +157,3 @@ def _check_inside_bounds(scene: Scene, pose: Pose) -> None:
             f"({lo[0]:.2f}..{hi[0]:.2f}, {lo[1]:.2f}..{hi[1]:.2f}, {lo[2]:.2f}..{hi[2]:.2f}); "
             "`simview scene info` prints them"
         )
-
-
-def _check_view(scene: Scene, cam: Camera, pose: Pose, frame: Frame) -> None:
-    """Refuse a view from inside a wall or object: mostly empty, nearer than 5 cm, or back faces."""
-    import numpy as np
-
-    from simview.render.camera import quat_to_matrix
-
-    face = frame.face.reshape(-1)
-    hit = face >= 0
-    bad = ~hit | (frame.depth.reshape(-1) < NEAR_M)
-    if hit.any():
-        tri = scene.vertices[scene.faces[face[hit]]].astype(np.float64)
-        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        dirs = cam.ray_directions().reshape(-1, 3)[hit] @ quat_to_matrix(pose.rotation).T
-        back = np.zeros_like(hit)
-        back[hit] = np.einsum("ij,ij->i", normal, dirs) > 0
-        bad |= back
-    share = float(bad.mean())
-    if share > MAX_BAD_SHARE:
-        p = pose.position
-        raise SimViewError(
-            f"pose ({p[0]:g}, {p[1]:g}, {p[2]:g}) looks inside geometry or out of the scene: "
-            f"{share:.0%} of pixels see nothing, are nearer than {NEAR_M * 100:.0f} cm or see the "
-            "inside of a surface; move the camera into free space (or pass --no-check)"
-        )
-
-
-def _depth_mm(depth: np.ndarray) -> np.ndarray:
-    """(H, W) uint16 millimetres (0 = no hit, saturates at 65.535 m)."""
-    import numpy as np
-
-    mm = np.where(np.isfinite(depth), np.round(depth * 1000.0), 0.0)
-    return np.clip(mm, 0, 65535).astype(np.uint16)
-
-
-def _instance_colors(scene: Scene, instance: np.ndarray) -> np.ndarray:
-    """(H, W, 3) uint8 instance colours of the semantic mesh (0 and unknown ids black)."""
-    import numpy as np
-
-    ids = np.array([0] + sorted(scene.instances), np.int64)
-    lut = np.zeros((len(ids), 3), np.uint8)
-    for k, iid in enumerate(ids[1:], start=1):
-        c = scene.instances[int(iid)].color
-        lut[k] = (int(c[0:2], 16), int(c[2:4], 16), int(c[4:6], 16))
-    pos = np.clip(np.searchsorted(ids, instance), 0, len(ids) - 1)
-    rgb = lut[pos]
-    rgb[ids[pos] != instance] = 0
-    return rgb
-
-
-def _save_png(path: Path, image: np.ndarray) -> None:
-    """Write a PNG atomically (uint16 (H, W) as 16-bit grey, uint8 (H, W, 3) as RGB)."""
-    import io
-
-    import numpy as np
-    from PIL import Image
-
-    from simview.scene.hm3d_io import atomic_write
-
-    buf = io.BytesIO()
-    if image.dtype == np.uint16:
-        Image.fromarray(image).save(buf, format="PNG")
-    else:
-        Image.fromarray(image.astype(np.uint8), "RGB").save(buf, format="PNG")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(path, buf.getvalue())
-    except OSError as e:
-        raise SimViewError(f"cannot write {path}: {e}") from None

@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from embreex import rtcore_scene as rtcs
+from embreex.mesh_construction import TriangleMesh
 
 from simview.render.camera import Camera, Pose, quat_to_matrix
 from simview.scene.types import Scene
@@ -65,9 +67,6 @@ class Renderer:
     """
 
     def __init__(self, scene: Scene, *, shading: bool = True, ambient: float = 0.45) -> None:
-        from embreex import rtcore_scene as rtcs
-        from embreex.mesh_construction import TriangleMesh
-
         self.scene = scene
         self.shading = shading
         self.ambient = float(ambient)

@@ -15,6 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from simview.errors import SimViewError
+from simview.scene import glb_read
 from simview.scene import hm3d_io as io
 from simview.scene.builder import MeshBuilder, instance_color
 from simview.scene.types import Material, Scene
@@ -154,7 +155,7 @@ def test_vertex_colour_majority_then_first_vertex() -> None:
     a, b, c = (255, 0, 0), (0, 255, 0), (0, 0, 255)
     cols = np.array([a, a, b, b, a, a, c, a, c, a, b, c], np.uint8)
     faces = np.arange(12).reshape(4, 3)  # (a,a,b) (b,a,a) (c,a,c) (a,b,c)
-    mesh = io._MeshData(
+    mesh = glb_read.MeshData(
         vertices=np.zeros((12, 3), np.float32),
         faces=faces.astype(np.int32),
         face_material=np.zeros(4, np.int32),
@@ -162,7 +163,7 @@ def test_vertex_colour_majority_then_first_vertex() -> None:
         uvs=None,
         vertex_colors=cols,
     )
-    packed = io.face_colors(mesh)
+    packed = glb_read.face_colors(mesh)
     assert [f"{int(x):06X}" for x in packed] == ["FF0000", "FF0000", "0000FF", "FF0000"]
 
 
@@ -224,7 +225,7 @@ def test_texture_painted_semantic_mesh(tmp_path: Path, with_appearance: bool) ->
     shutil.copy(tmp_path / "a" / "tiny.semantic.txt", d / "tiny.semantic.txt")
     if with_appearance:
         shutil.copy(tmp_path / "a" / "tiny.glb", d / "tiny.glb")
-    sem = io._read_glb(d / "tiny.semantic.glb", "y")
+    sem = glb_read.read_glb(d / "tiny.semantic.glb", "y")
     assert sem.vertex_colors is None and sem.materials[0].texture is not None
     loaded = io.load_scene(d)
     np.testing.assert_array_equal(loaded.face_instance, scene.face_instance)
@@ -367,12 +368,12 @@ def test_written_glb_is_valid_gltf(tmp_path: Path) -> None:
 def test_native_reader_agrees_with_trimesh(tmp_path: Path) -> None:
     io.write_scene(make_scene(9), tmp_path)
     for f in ("tiny.glb", "tiny.semantic.glb"):
-        a = io._read_glb(tmp_path / f, "y", reader="native")
-        b = io._read_glb(tmp_path / f, "y", reader="trimesh")
+        a = glb_read.read_glb(tmp_path / f, "y", reader="native")
+        b = glb_read.read_glb(tmp_path / f, "y", reader="trimesh")
         np.testing.assert_array_equal(a.vertices, b.vertices)
         np.testing.assert_array_equal(a.faces, b.faces)
         np.testing.assert_array_equal(a.face_material, b.face_material)
-        np.testing.assert_array_equal(io.face_colors(a), io.face_colors(b))
+        np.testing.assert_array_equal(glb_read.face_colors(a), glb_read.face_colors(b))
         if a.uvs is not None:
             np.testing.assert_allclose(a.uvs, b.uvs, atol=1e-6)  # trimesh flips v twice
 
