@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from simview.cli.common import parse_size, parse_vec3, positive
+from simview.cli.data import add_scannet_parser
 from simview.errors import SimViewError
 
 if TYPE_CHECKING:
@@ -20,7 +22,7 @@ MAX_BAD_SHARE = 0.5
 NEAR_M = 0.05
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add this stage's subcommands."""
     p = sub.add_parser("scene", help="generate, inspect and render HM3D-layout scenes")
     ss = p.add_subparsers(dest="scene_command", metavar="SUBCOMMAND")
@@ -57,11 +59,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
     im = ss.add_parser("import", help="convert a scan from another format to the HM3D layout")
     isub = im.add_subparsers(dest="import_format", metavar="FORMAT", required=True)
-    from simview.cli.data import add_scannet_parser
-
     add_scannet_parser(isub)
 
-    p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
+    p.set_defaults(func=partial(_print_help, p))
+
+
+def _print_help(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    """``simview scene`` without a subcommand: its help, exit status 2."""
+    parser.print_help()
+    return 2
 
 
 def _generate(args: argparse.Namespace) -> int:

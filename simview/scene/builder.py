@@ -298,9 +298,9 @@ class MeshBuilder:
                 category=cat,
                 region=region,
                 color=instance_color(iid),
-                bounds_min=tuple(float(v) for v in lo),  # type: ignore[arg-type]
-                bounds_max=tuple(float(v) for v in hi),  # type: ignore[arg-type]
-                centroid=tuple(float(v) for v in cen),  # type: ignore[arg-type]
+                bounds_min=(float(lo[0]), float(lo[1]), float(lo[2])),
+                bounds_max=(float(hi[0]), float(hi[1]), float(hi[2])),
+                centroid=(float(cen[0]), float(cen[1]), float(cen[2])),
             )
         return Scene(
             name=self.name,

@@ -56,6 +56,12 @@ def split_footprint(
 ) -> tuple[
     float, float, list[tuple[float, float, float, float]], list[tuple[str, float, float, float]]
 ]:
+    """Split the footprint into room rectangles.
+
+    Returns:
+        ``(width, depth)`` of the footprint, the rooms' ``(x0, z0, x1, z1)`` and the cuts
+        ``(axis, c, lo, hi)`` that made them.
+    """
     area = rng.uniform(cfg.min_area, cfg.max_area)
     aspect = rng.uniform(1.0, 1.6)
     w = math.sqrt(area * aspect)
@@ -109,6 +115,7 @@ def split_footprint(
 def assign_kinds(
     rng: np.random.Generator, rects: list[tuple[float, float, float, float]]
 ) -> list[str]:
+    """Room kind per rectangle: the largest is the living room, the smallest the bathroom."""
     areas = [(r[2] - r[0]) * (r[3] - r[1]) for r in rects]
     order = sorted(range(len(rects)), key=lambda i: (areas[i], i))
     kinds = [""] * len(rects)
@@ -135,6 +142,7 @@ def place_doors(
     kinds: list[str],
     cuts: list[tuple[str, float, float, float]],
 ) -> list[Door]:
+    """One door per cut, in cut order, between two rooms the cut separates."""
     doors: list[Door] = []
     n_doors = [0] * len(rects)
     for axis, c, lo, hi in cuts:

@@ -24,27 +24,35 @@ class PieceFactory:
         self.pal = furnisher.pal
 
     def chair(self, kind: str) -> list[Piece]:
+        """A chair of ``kind`` (dining, office, armchair), a new look where it can."""
         p = self.furnisher.fresh("chair", lambda: fu.sample_chair(self.rng, self.pal, kind))
         return [single_piece(fu.build_chair(p, self.pal), "chair", look_of(p))]
 
     def couch(self, small: bool = False) -> list[Piece]:
+        """A couch (``small``: a two-seater)."""
         p = self.furnisher.fresh("couch", lambda: fu.sample_couch(self.rng, self.pal, small))
         return [single_piece(fu.build_couch(p, self.pal), "couch", look_of(p))]
 
     def plant(self, small: bool = False) -> list[Piece]:
+        """A potted plant (``small``: one that fits on a table)."""
         p = self.furnisher.fresh("plant", lambda: fu.sample_plant(self.rng, self.pal, small))
         return [single_piece(fu.build_plant(p, self.pal), "plant", look_of(p))]
 
     def tv(self, wall: bool, max_w: float = 1.4) -> list[Piece]:
+        """A TV on a stand, or flat on the wall (``wall``), at most ``max_w`` wide."""
         p = self.furnisher.fresh("tv", lambda: fu.sample_tv(self.rng, self.pal, wall, max_w))
         return [single_piece(fu.build_tv(p, self.pal), "tv", look_of(p), on_floor=not wall)]
 
     def toilet(self) -> list[Piece]:
+        """A toilet."""
         p = self.furnisher.fresh("toilet", lambda: fu.sample_toilet(self.rng, self.pal))
         return [single_piece(fu.build_toilet(p, self.pal), "toilet", look_of(p))]
 
     def bed(self, max_width: float, n_stands: int) -> list[Piece]:
-        p: fu.BedParams = self.furnisher.fresh("bed", lambda: fu.sample_bed(self.rng, self.pal, max_width))
+        """A bed at most ``max_width`` wide with ``n_stands`` (0-2) nightstands, maybe lamps."""
+        p: fu.BedParams = self.furnisher.fresh(
+            "bed", lambda: fu.sample_bed(self.rng, self.pal, max_width)
+        )
         bed = fu.build_bed(p, self.pal)
         blo, bhi = bed.b.vertex_bounds()
         pieces = [single_piece(bed, "bed", look_of(p))]
@@ -95,10 +103,12 @@ class PieceFactory:
         return pieces
 
     def cabinet(self, kind: str, w: float | None = None) -> tuple[fu.Parts, fu.CabinetParams]:
+        """A cabinet of ``kind`` (its parts and parameters; not yet a piece)."""
         p = fu.sample_cabinet(self.rng, self.pal, kind, w)
         return fu.build_cabinet(p, self.pal), p
 
     def tv_unit(self, max_w: float) -> list[Piece]:
+        """A sideboard with a TV on it (maybe a small plant), at most ``max_w`` wide."""
         cab, cp = self.cabinet("sideboard", min(max_w, float(self.rng.uniform(1.2, 1.8))))
         tv = self.tv(False, max_w=min(1.4, cp.w * 0.9))
         extras = [(tv, float(self.rng.uniform(-0.2, 0.2)))]
@@ -107,6 +117,7 @@ class PieceFactory:
         return self.on_top(cab, "cabinet", cp.h, extras)
 
     def dining(self, n_chairs: int, max_len: float) -> list[Piece]:
+        """A dining table at most ``max_len`` long with ``n_chairs`` matching chairs."""
         length = min(max_len, 0.7 + 0.6 * ((n_chairs + 1) // 2) + float(self.rng.uniform(0, 0.3)))
         tp = fu.sample_table(self.rng, self.pal, "dining", w=max(length, 0.9))
         table = fu.build_table(tp, self.pal)
@@ -158,6 +169,7 @@ class PieceFactory:
         return pieces
 
     def desk(self) -> list[Piece]:
+        """A desk with a chair in front of it, maybe a table lamp."""
         tp = fu.sample_table(self.rng, self.pal, "desk")
         desk = fu.build_table(tp, self.pal)
         pieces = [single_piece(desk, "table")]
@@ -181,6 +193,7 @@ class PieceFactory:
         return pieces
 
     def counter(self, w: float) -> list[Piece]:
+        """A kitchen counter ``w`` wide with a sink in it."""
         cab, cp = self.cabinet("counter", w)
         sink = fu.build_sink(
             0.6, 0.5, self.pal.get("metal", 3), self.pal.get("metal", 0), self.pal, vessel=False
@@ -189,6 +202,7 @@ class PieceFactory:
         return self.on_top(cab, "cabinet", cp.h, [([single_piece(sink, "sink")], frac)])
 
     def vanity(self) -> list[Piece]:
+        """A bathroom vanity with a sink."""
         cab, cp = self.cabinet("vanity")
         sink = fu.build_sink(
             min(0.5, cp.w * 0.8),
@@ -201,9 +215,11 @@ class PieceFactory:
         return self.on_top(cab, "cabinet", cp.h, [([single_piece(sink, "sink")], 0.0)])
 
     def simple(self, category: str, parts: fu.Parts) -> list[Piece]:
+        """One piece from already built parts."""
         return [single_piece(parts, category)]
 
     def rug(self, w: float, d: float) -> list[Piece]:
+        """A ``w`` x ``d`` rug with its own pattern (others may stand on it)."""
         cols = self.rng.uniform(40, 220, (int(self.rng.integers(2, 5)), 3))
 
         def img(r: np.random.Generator) -> np.ndarray:
@@ -213,6 +229,7 @@ class PieceFactory:
         return [single_piece(fu.build_rug(w, d, mat, self.pal), "rug", flat=True)]
 
     def picture(self) -> list[Piece]:
+        """A framed painting for a wall."""
         w, hh = float(self.rng.uniform(0.35, 1.0)), float(self.rng.uniform(0.3, 0.8))
 
         def img(r: np.random.Generator) -> np.ndarray:
@@ -229,11 +246,13 @@ class PieceFactory:
         ]
 
     def lamp(self, kind: str) -> list[Piece]:
+        """A lamp of ``kind`` (floor or table)."""
         return [
             single_piece(fu.build_lamp(fu.sample_lamp(self.rng, self.pal, kind), self.pal), "lamp")
         ]
 
     def shelf(self, short: bool = False) -> list[Piece]:
+        """A bookshelf (``short``: a low one)."""
         return [
             single_piece(
                 fu.build_shelf(fu.sample_shelf(self.rng, self.pal, short), self.pal), "shelf"
@@ -241,6 +260,7 @@ class PieceFactory:
         ]
 
     def table(self, kind: str, extras: bool = True) -> list[Piece]:
+        """A table of ``kind``; a side table may carry a lamp or a small plant."""
         tp = fu.sample_table(self.rng, self.pal, kind)
         t = fu.build_table(tp, self.pal)
         pieces = [single_piece(t, "table")]
@@ -252,6 +272,7 @@ class PieceFactory:
         return pieces
 
     def fridge(self) -> list[Piece]:
+        """A refrigerator."""
         body = (
             self.pal.get("metal", 0)
             if self.rng.random() < 0.5
@@ -268,6 +289,7 @@ class PieceFactory:
         return [single_piece(f, "refrigerator")]
 
     def bathtub(self, w: float) -> list[Piece]:
+        """A bathtub ``w`` long."""
         return [
             single_piece(
                 fu.build_bathtub(

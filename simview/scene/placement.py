@@ -32,6 +32,8 @@ P = TypeVar("P", bound="DataclassInstance")
 
 @dataclass
 class Piece:
+    """One object of a group: its parts, category and pose in the group's frame."""
+
     parts: fu.Parts
     category: str
     local: np.ndarray  # (4, 4) piece -> group frame
@@ -41,12 +43,14 @@ class Piece:
 
 
 def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(8, 3) corners of the box ``lo``..``hi``."""
     return np.array(
         [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
     )
 
 
 def transformed_box(m: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned bounds of the box ``lo``..``hi`` moved by the (4, 4) matrix ``m``."""
     c = box_corners(lo, hi) @ m[:3, :3].T + m[:3, 3]
     return c.min(0), c.max(0)
 
@@ -273,4 +277,5 @@ def single_piece(
     on_floor: bool = True,
     flat: bool = False,
 ) -> Piece:
+    """A group of one piece in its own frame."""
     return Piece(parts, category, np.eye(4), on_floor=on_floor, flat=flat, look=look)

@@ -31,6 +31,7 @@ def build_structure(
     width: float,
     depth: float,
 ) -> None:
+    """Add the walls (with door openings), door frames, floors and ceilings of a home."""
     cfg, b, pal, rng = home.cfg, home.builder, home.pal, home.rng
     H, DH = cfg.wall_height, cfg.door_height
     ext, intr = 0.2, 0.1
