@@ -42,7 +42,7 @@ class BedParams:
 
 
 def sample_bed(rng: np.random.Generator, pal: Palette, max_width: float = 1.8) -> BedParams:
-    """Draw a bed no wider than ``max_width`` metres."""
+    """Draw a bed of a standard width up to ``max_width`` metres (plus up to 4 cm)."""
     widths = [w for w in (0.9, 1.2, 1.4, 1.6, 1.8) if w <= max_width] or [0.9]
     width = float(widths[int(rng.integers(len(widths)))]) + uniform_float(rng, 0, 0.04)
     wood_frame = rng.random() < 0.6
