@@ -79,7 +79,7 @@ ROOM = RoomShape("living", 4.0, 3.0)
 
 
 def _plan(slot: Slot, seed: int = 0):
-    return plan_slot(slot, np.random.default_rng(seed), _Recorder(), ROOM)  # type: ignore[arg-type]
+    return plan_slot(slot, np.random.default_rng(seed), _Recorder(), ROOM)
 
 
 def test_chance_draws_once_and_writes_otherwise_when_it_fails() -> None:
@@ -94,7 +94,7 @@ def test_chance_draws_once_and_writes_otherwise_when_it_fails() -> None:
 def test_when_is_checked_before_any_draw() -> None:
     rng = np.random.default_rng(1)
     slot = Slot("a", lambda f, r: [], "wall", chance=0.5, when=lambda r: r.area > 100)
-    assert plan_slot(slot, rng, _Recorder(), ROOM) == ([], [])  # type: ignore[arg-type]
+    assert plan_slot(slot, rng, _Recorder(), ROOM) == ([], [])
     assert rng.random() == np.random.default_rng(1).random()  # nothing was drawn
 
 
@@ -119,7 +119,7 @@ def test_copies_heights_and_draws_follow_the_documented_order() -> None:
 
 def test_make_is_called_only_when_placing() -> None:
     factory = _Recorder()
-    req, opt = plan_room(np.random.default_rng(0), factory, RoomShape("bathroom", 2.0, 2.4))  # type: ignore[arg-type]
+    req, opt = plan_room(np.random.default_rng(0), factory, RoomShape("bathroom", 2.0, 2.4))
     assert factory.calls == []
     assert [i.tag for i in req] == ["toilet"]
     assert "vanity" in [i.tag for i in opt]
@@ -133,7 +133,7 @@ def test_same_seed_same_plan(kind: str) -> None:
     room = RoomShape(kind, 4.2, 3.4)
 
     def plan(seed: int):
-        req, opt = plan_room(np.random.default_rng(seed), _Recorder(), room)  # type: ignore[arg-type]
+        req, opt = plan_room(np.random.default_rng(seed), _Recorder(), room)
         return [(i.tag, i.placement) for i in req], [(i.tag, i.placement) for i in opt]
 
     assert plan(5) == plan(5)
@@ -142,6 +142,6 @@ def test_same_seed_same_plan(kind: str) -> None:
 def test_top_up_item_depends_on_the_room_kind() -> None:
     factory = _Recorder()
     rng = np.random.default_rng(0)
-    item = top_up_item("tv", rng, factory, RoomShape("bedroom", 3.0, 3.0))  # type: ignore[arg-type]
+    item = top_up_item("tv", rng, factory, RoomShape("bedroom", 3.0, 3.0))
     assert item.placement.mode == "mount" and 1.0 <= item.placement.height <= 1.3
-    assert top_up_item("couch", rng, factory, RoomShape("living", 5, 4)).tag == "couch"  # type: ignore[arg-type]
+    assert top_up_item("couch", rng, factory, RoomShape("living", 5, 4)).tag == "couch"
