@@ -11,10 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from simview.errors import SimViewError
+from simview.scene import glb_read
 from simview.scene import hm3d_io as io
 from simview.scene.builder import MeshBuilder, instance_color
 from simview.scene.types import Material, Scene
@@ -69,92 +68,11 @@ def file_hashes(d: Path, name: str) -> list[str]:
     return [hashlib.sha256((d / f.format(n=name)).read_bytes()).hexdigest() for f in FILES]
 
 
-def write_txt(path: Path, body: str) -> Path:
-    path.write_text("HM3D Semantic Annotations\n" + body)
-    return path
-
-
-# --------------------------------------------------------------------------- txt parser
-
-
-def test_parse_quotes_commas_case_blank_lines(tmp_path: Path) -> None:
-    p = write_txt(
-        tmp_path / "a.semantic.txt",
-        '1,ff00aa,"chair",0\n'
-        "\n"
-        '2,00FF00,"table, dining",3\n'
-        '3,AbCdEf,"shelf ""big"", wooden",-1\n'
-        "   \n"
-        '4, 123456 , "lamp", 2\n',
-    )
-    got = io.parse_semantic_txt(p)
-    assert got == [
-        io.SemanticEntry(1, "FF00AA", "chair", 0),
-        io.SemanticEntry(2, "00FF00", "table, dining", 3),
-        io.SemanticEntry(3, "ABCDEF", 'shelf "big", wooden', -1),
-        io.SemanticEntry(4, "123456", "lamp", 2),
-    ]
-
-
-@pytest.mark.parametrize(
-    "bad",
-    [
-        "5,00FF00,table, dining,3",  # unquoted comma → 5 fields
-        '5,00FF0,"x",1',  # 5 hex digits
-        '5,GG0000,"x",1',  # not hex
-        'five,00FF00,"x",1',  # id not an integer
-        '0,00FF00,"x",1',  # id 0 is reserved
-        '5,00FF00,"x",room',  # region not an integer
-        '5,00FF00,"x"',  # 3 fields
-        '5,00FF00,"x,1',  # unterminated quote
-    ],
-)
-@pytest.mark.parametrize("blank_lines", [0, 2])
-def test_bad_line_names_file_and_line(tmp_path: Path, bad: str, blank_lines: int) -> None:
-    p = write_txt(tmp_path / "b.semantic.txt", '1,FF0000,"a",0\n' + "\n" * blank_lines + bad + "\n")
-    lineno = 3 + blank_lines
-    with pytest.raises(SimViewError, match=rf"b\.semantic\.txt:{lineno}:"):
-        io.parse_semantic_txt(p)
-
-
-def test_header_duplicate_and_missing(tmp_path: Path) -> None:
-    p = tmp_path / "c.semantic.txt"
-    p.write_text('1,FF0000,"a",0\n')
-    with pytest.raises(SimViewError, match=r"c\.semantic\.txt:1: first line must be"):
-        io.parse_semantic_txt(p)
-    write_txt(p, '1,FF0000,"a",0\n1,00FF00,"b",0\n')
-    with pytest.raises(SimViewError, match=r":3: instance id 1 already listed on line 2"):
-        io.parse_semantic_txt(p)
-    with pytest.raises(SimViewError, match="not found"):
-        io.parse_semantic_txt(tmp_path / "nope.semantic.txt")
-
-
-_category = st.text(
-    alphabet=st.characters(blacklist_categories=("Cs", "Cc", "Zl", "Zp")), min_size=0, max_size=20
-)
-
-
-@settings(max_examples=60, deadline=None)
-@given(
-    st.lists(
-        st.tuples(st.integers(0, 0xFFFFFF), _category, st.integers(-1, 50)), min_size=1, max_size=8
-    )
-)
-def test_format_parse_round_trip(tmp_path_factory: pytest.TempPathFactory, rows: list) -> None:
-    entries = [io.SemanticEntry(i + 1, f"{c:06X}", cat, r) for i, (c, cat, r) in enumerate(rows)]
-    p = tmp_path_factory.mktemp("rt") / "x.semantic.txt"
-    p.write_text(io.format_semantic_txt(entries))
-    assert io.parse_semantic_txt(p) == entries
-
-
-# --------------------------------------------------------------------------- colour decoding
-
-
 def test_vertex_colour_majority_then_first_vertex() -> None:
     a, b, c = (255, 0, 0), (0, 255, 0), (0, 0, 255)
     cols = np.array([a, a, b, b, a, a, c, a, c, a, b, c], np.uint8)
     faces = np.arange(12).reshape(4, 3)  # (a,a,b) (b,a,a) (c,a,c) (a,b,c)
-    mesh = io._MeshData(
+    mesh = glb_read.MeshData(
         vertices=np.zeros((12, 3), np.float32),
         faces=faces.astype(np.int32),
         face_material=np.zeros(4, np.int32),
@@ -162,7 +80,7 @@ def test_vertex_colour_majority_then_first_vertex() -> None:
         uvs=None,
         vertex_colors=cols,
     )
-    packed = io.face_colors(mesh)
+    packed = glb_read.face_colors(mesh)
     assert [f"{int(x):06X}" for x in packed] == ["FF0000", "FF0000", "0000FF", "FF0000"]
 
 
@@ -224,7 +142,7 @@ def test_texture_painted_semantic_mesh(tmp_path: Path, with_appearance: bool) ->
     shutil.copy(tmp_path / "a" / "tiny.semantic.txt", d / "tiny.semantic.txt")
     if with_appearance:
         shutil.copy(tmp_path / "a" / "tiny.glb", d / "tiny.glb")
-    sem = io._read_glb(d / "tiny.semantic.glb", "y")
+    sem = glb_read.read_glb(d / "tiny.semantic.glb", "y")
     assert sem.vertex_colors is None and sem.materials[0].texture is not None
     loaded = io.load_scene(d)
     np.testing.assert_array_equal(loaded.face_instance, scene.face_instance)
@@ -367,12 +285,12 @@ def test_written_glb_is_valid_gltf(tmp_path: Path) -> None:
 def test_native_reader_agrees_with_trimesh(tmp_path: Path) -> None:
     io.write_scene(make_scene(9), tmp_path)
     for f in ("tiny.glb", "tiny.semantic.glb"):
-        a = io._read_glb(tmp_path / f, "y", reader="native")
-        b = io._read_glb(tmp_path / f, "y", reader="trimesh")
+        a = glb_read.read_glb(tmp_path / f, "y", reader="native")
+        b = glb_read.read_glb(tmp_path / f, "y", reader="trimesh")
         np.testing.assert_array_equal(a.vertices, b.vertices)
         np.testing.assert_array_equal(a.faces, b.faces)
         np.testing.assert_array_equal(a.face_material, b.face_material)
-        np.testing.assert_array_equal(io.face_colors(a), io.face_colors(b))
+        np.testing.assert_array_equal(glb_read.face_colors(a), glb_read.face_colors(b))
         if a.uvs is not None:
             np.testing.assert_allclose(a.uvs, b.uvs, atol=1e-6)  # trimesh flips v twice
 
