@@ -8,9 +8,11 @@ prints. Library imports happen inside handlers so ``simview --help`` stays fast.
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from simview import __version__
 from simview.errors import SimViewError
@@ -19,11 +21,17 @@ from simview.errors import SimViewError
 MODULES = ("scene", "observe", "models", "memory", "train", "evaluate", "data", "nav")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (``--help`` still shows the usage)."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``PROG: error: MESSAGE (see PROG --help)`` to stderr and exit with 2."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with every stage's subcommands."""
-    import importlib
-
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="simview",
         description="SimView: find the exact object instance a person photographed.",
     )

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from simview.errors import SimViewError
+from simview.validate import finite, frame_size
 
 
 @dataclass(frozen=True)
@@ -29,10 +30,9 @@ class Camera:
     hfov_deg: float
 
     def __post_init__(self) -> None:
-        """Reject impossible cameras."""
-        if self.width <= 0 or self.height <= 0:
-            raise SimViewError(f"image size must be positive, got {self.width}x{self.height}")
-        if not 0.0 < self.hfov_deg < 180.0:
+        """Reject impossible cameras (sizes over the frame limits of :mod:`simview.validate`)."""
+        frame_size(self.width, self.height, "image size")
+        if not 0.0 < finite(self.hfov_deg, "hfov") < 180.0:
             raise SimViewError(f"hfov must be in (0, 180) degrees, got {self.hfov_deg}")
 
     @property
@@ -126,6 +126,12 @@ class Pose:
     position: tuple[float, float, float]
     rotation: tuple[float, float, float, float]
 
+    def __post_init__(self) -> None:
+        """Reject non-finite positions and rotations (a yaw of inf gives a NaN quaternion)."""
+        for name, values in (("camera position", self.position), ("rotation", self.rotation)):
+            if not all(math.isfinite(float(v)) for v in values):
+                raise SimViewError(f"{name} must be finite numbers, got {tuple(values)}")
+
     @classmethod
     def from_yaw_pitch(
         cls,
@@ -138,7 +144,8 @@ class Pose:
         Yaw 0 looks along world -z; positive yaw turns left (counter-clockwise seen from above,
         so yaw 90 looks along -x). Positive pitch looks up.
         """
-        yw, pt = math.radians(yaw_deg), math.radians(pitch_deg)
+        yw = math.radians(finite(yaw_deg, "yaw"))
+        pt = math.radians(finite(pitch_deg, "pitch"))
         ry = np.array(
             [[math.cos(yw), 0, math.sin(yw)], [0, 1, 0], [-math.sin(yw), 0, math.cos(yw)]]
         )

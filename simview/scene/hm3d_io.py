@@ -177,10 +177,21 @@ def load_scene(path: str | os.PathLike[str], *, up: Literal["y", "z"] = "y") -> 
     pos = np.minimum(pos, max(len(keys) - 1, 0))
     known = (keys[pos] == fcol) if len(keys) else np.zeros(len(fcol), bool)
     sem_ids = np.where(known, vals[pos] if len(vals) else 0, 0).astype(np.int32)
-    n_unknown = int((~known & (fcol != 0)).sum())
+    coloured = fcol != 0
+    n_unknown = int((~known & coloured).sum())
+    if n_unknown and entries and not bool((known & coloured).any()):
+        raise SimViewError(
+            f"{files.semantic_glb}: none of its {int(coloured.sum())} coloured triangles has a "
+            f"colour listed in {files.semantic_txt.name}; the two files do not belong together "
+            "(or the colours are not sRGB hex as HM3D writes them)"
+        )
     if n_unknown:
-        log.info(
-            "%s: %d triangles have colours not in the txt (id 0)", files.semantic_glb, n_unknown
+        log.warning(
+            "%s: %d of %d triangles have colours not in %s (read as id 0, background)",
+            files.semantic_glb,
+            n_unknown,
+            len(fcol),
+            files.semantic_txt.name,
         )
 
     pairing = "index"

@@ -132,3 +132,21 @@ def test_bad_rotations() -> None:
         matrix_to_quat(np.diag([1.0, 1.0, -1.0]))
     with pytest.raises(SimViewError, match="orthonormal"):
         matrix_to_quat(np.eye(3) * 2)
+
+
+@pytest.mark.parametrize("bad", [math.inf, -math.inf, math.nan])
+def test_non_finite_poses_are_refused(bad: float) -> None:
+    with pytest.raises(SimViewError, match="yaw"):
+        Pose.from_yaw_pitch((0.0, 1.0, 0.0), bad)
+    with pytest.raises(SimViewError, match="pitch"):
+        Pose.from_yaw_pitch((0.0, 1.0, 0.0), 0.0, bad)
+    with pytest.raises(SimViewError, match="position"):
+        Pose((bad, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+
+@pytest.mark.parametrize(
+    ("w", "h", "hfov"), [(100_000, 100_000, 90.0), (0, 10, 90.0), (64, 48, math.inf)]
+)
+def test_impossible_cameras_are_refused(w: int, h: int, hfov: float) -> None:
+    with pytest.raises(SimViewError):
+        Camera(w, h, hfov)

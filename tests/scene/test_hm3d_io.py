@@ -446,3 +446,18 @@ def test_cli_render_refuses_bad_poses(tmp_path: Path, capsys, position: str, mes
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
     assert not (tmp_path / "x.png").exists()
+
+
+def test_txt_that_matches_no_glb_colour_is_one_clear_error(tmp_path: Path) -> None:
+    scene = make_scene(4)
+    io.write_scene(scene, tmp_path)
+    txt = tmp_path / "tiny.semantic.txt"
+    lines = txt.read_text().splitlines()
+    # every colour of the txt replaced by one that no triangle has
+    rewritten = [lines[0]] + [
+        f"{ln.split(',')[0]},{i + 1:06X}," + ",".join(ln.split(",")[2:])
+        for i, ln in enumerate(lines[1:])
+    ]
+    txt.write_text("\n".join(rewritten) + "\n")
+    with pytest.raises(SimViewError, match="do not belong together"):
+        io.load_scene(tmp_path)
