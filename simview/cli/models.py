@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import json
 from typing import Any
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add this stage's subcommands."""
     p = sub.add_parser("weights", help="encoder weight files (list what is present)")
     wsub = p.add_subparsers(dest="weights_command", metavar="ACTION")
@@ -18,12 +19,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     lp.add_argument("--json", action="store_true", help="one JSON object per encoder")
     lp.set_defaults(func=_weights_list)
-    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+    def show_help(args: argparse.Namespace) -> int:
+        p.print_help()
+        return 2
+
+    p.set_defaults(func=show_help)
 
 
 def _weights_list(args: argparse.Namespace) -> int:
-    import json
-
+    # torch-heavy: imported when the command runs, not when the CLI parses its arguments
     from simview.models.registry import DEFAULT_ENCODER, ENCODERS, encoder_names
     from simview.models.weights import find_weights, weights_dirs
 

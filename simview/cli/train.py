@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add this stage's subcommands."""
     p = sub.add_parser(
         "finetune",
@@ -65,10 +65,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def _finetune(args: argparse.Namespace) -> int:
+    # torch-heavy: imported when the command runs, not when the CLI parses its arguments
+    from simview.models import EncoderSpec
     from simview.train import FinetuneConfig, finetune
 
     cfg = FinetuneConfig(
-        encoder=args.encoder,
+        encoder=str(EncoderSpec.parse(args.encoder)),
         weights=args.weights,
         preset=args.preset,
         freeze_until=args.freeze_until,

@@ -17,9 +17,10 @@ from contextlib import nullcontext
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from simview.errors import SimViewError
-from simview.models.encoders import Encoder
+from simview.models.base import Encoder
 from simview.models.preprocess import ImageLike, normalize, prepare
 
 log = logging.getLogger(__name__)
@@ -131,7 +132,7 @@ def embed_images(
     parameters are converted to channels_last in place (numerically neutral).
 
     Args:
-        encoder: an :class:`~simview.models.encoders.Encoder`; its parameters' device is used.
+        encoder: an :class:`~simview.models.base.Encoder`; its parameters' device is used.
         images: paths (PNG/JPEG/...), (H, W, 3) uint8 arrays or PIL images.
         batch_size: images per forward pass.
         precision: ``auto`` (bf16 only where the hardware runs it natively), ``fp32`` or ``bf16``.
@@ -173,8 +174,6 @@ def embed_images(
     )
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=len(items), unit="img", desc=f"embed {encoder.name}")
     try:
         row = 0

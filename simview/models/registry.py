@@ -1,5 +1,12 @@
 """The encoder registry: a string picks the encoder (``--encoder effnet-lite0``).
 
+A leaf module (timm's pattern): it knows nothing of the encoder families. Each family module
+(:mod:`~simview.models.effnet`, :mod:`~simview.models.resnet`, :mod:`~simview.models.dinov2`,
+:mod:`~simview.models.clip`) registers its factories with ``@ENCODERS.register(...)`` when it is
+imported, and :mod:`simview.models.build` imports them all; importing any ``simview.models``
+module (this one included) runs the package's ``__init__``, so :data:`ENCODERS` is filled
+before it is read.
+
 Factories are keyword-only: ``fn(*, weights: Path | None, load: bool = True) -> Encoder``.
 ``load=False`` builds the architecture with random initialisation (no file needed); that is
 how ``simview:PATH`` rebuilds the base network of a fine-tuned checkpoint.
@@ -11,23 +18,28 @@ import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from simview.errors import SimViewError
+from simview.models.spec import SIMVIEW_PREFIX
 from simview.models.weights import WeightsSpec
 
-if TYPE_CHECKING:
-    from simview.models.encoders import Encoder
+if TYPE_CHECKING:  # annotations only: the base module imports torch
+    from simview.models.base import Encoder
 
-Factory = Callable[..., "Encoder"]
+__all__ = ["DEFAULT_ENCODER", "ENCODERS", "SIMVIEW_PREFIX", "Entry", "Registry", "encoder_names"]
+
+
+class Factory(Protocol):
+    """``fn(*, weights, load=True) -> Encoder``."""
+
+    def __call__(self, *, weights: Path | None = None, load: bool = True) -> Encoder: ...
+
 
 _KEY = re.compile(r"^[a-z0-9][a-z0-9._-]*$")
 
 #: The default, offline encoder (weights ship on PyPI).
 DEFAULT_ENCODER = "effnet-lite0"
-
-#: Spec prefix of fine-tuned checkpoints.
-SIMVIEW_PREFIX = "simview:"
 
 
 @dataclass(frozen=True)
@@ -36,11 +48,13 @@ class Entry:
 
     Attributes:
         name: the registry key.
+        arch: the architecture the factory builds (``"ResNet50"``), known without building it.
         factory: ``fn(*, weights, load=True) -> Encoder``.
         weights: where its weights come from.
     """
 
     name: str
+    arch: str
     factory: Factory
     weights: WeightsSpec
 
@@ -52,11 +66,14 @@ class Registry:
         self.kind = kind
         self._entries: dict[str, Entry] = {}
 
-    def register(self, name: str, *, weights: WeightsSpec) -> Callable[[Factory], Factory]:
+    def register(
+        self, name: str, *, arch: str, weights: WeightsSpec
+    ) -> Callable[[Factory], Factory]:
         """Decorator registering ``fn`` under ``name``.
 
         Args:
             name: lowercase key (letters, digits, ``-``, ``_``, ``.``).
+            arch: the architecture name the factory builds (``Encoder.arch``).
             weights: where the encoder's weights come from (errors, ``simview weights list``).
         """
         if not _KEY.match(name):
@@ -65,7 +82,7 @@ class Registry:
             raise ValueError(f"{self.kind} {name!r} registered twice")
 
         def deco(fn: Factory) -> Factory:
-            self._entries[name] = Entry(name, fn, weights)
+            self._entries[name] = Entry(name, arch, fn, weights)
             return fn
 
         return deco
@@ -97,39 +114,6 @@ class Registry:
 ENCODERS = Registry("encoder")
 
 
-def _ensure_registered() -> None:
-    import simview.models.encoders  # noqa: F401  (registers the built-in encoders)
-
-
 def encoder_names() -> list[str]:
-    """Keys of every registered encoder."""
-    _ensure_registered()
+    """Keys of every registered encoder, in registration order (the default first)."""
     return ENCODERS.names()
-
-
-def build_encoder(spec: str, *, weights: Path | str | None = None, load: bool = True) -> Encoder:
-    """Build an encoder from a registry key or ``simview:PATH``.
-
-    Args:
-        spec: ``effnet-lite0``, ``simsiam-rn50``, ``simclr-rn50``, ``dinov2-vitb14``,
-            ``clip-rn50``, ``clip-vitb16`` or ``simview:PATH`` (a fine-tuned checkpoint).
-        weights: explicit weights file (``--weights``); ignored for ``simview:PATH``.
-        load: False builds the architecture with random init (no weights file needed).
-
-    Returns:
-        The encoder in eval mode, on the CPU, float32.
-
-    Raises:
-        SimViewError: unknown spec, missing or malformed weights.
-    """
-    _ensure_registered()
-    if spec.startswith(SIMVIEW_PREFIX):
-        from simview.models.encoders import load_finetuned
-
-        path = spec[len(SIMVIEW_PREFIX) :]
-        if not path:
-            raise SimViewError("simview:PATH needs a checkpoint path after 'simview:'")
-        return load_finetuned(Path(path))
-    entry = ENCODERS.get(spec.strip().lower())
-    enc = entry.factory(weights=Path(weights) if weights is not None else None, load=load)
-    return enc.eval()

@@ -191,6 +191,52 @@ def strip_prefixes(sd: Mapping[str, torch.Tensor], prefixes: Iterable[str]) -> d
     return out
 
 
+def split_prefix(sd: Mapping[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    """The keys under ``prefix`` with the prefix removed (other keys dropped)."""
+    return {k[len(prefix) :]: v for k, v in sd.items() if k.startswith(prefix)}
+
+
+def clone_state(sd: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Detached copies of a state dict's tensors (kept as data in ``Encoder.extras``)."""
+    return {k: v.detach().clone() for k, v in sd.items()}
+
+
+def check_layout(
+    expected: Mapping[str, tuple[int, ...]],
+    sd: Mapping[str, torch.Tensor],
+    *,
+    what: str,
+    path: Path | str,
+) -> None:
+    """Assert that ``sd`` has exactly the keys of ``expected``, with those shapes.
+
+    Args:
+        expected: key -> shape of the layout the file must hold.
+        sd: the remapped state dict.
+        what: a description of the expected layout ("a torchvision ResNet50 state dict").
+        path: the source file, for messages.
+
+    Raises:
+        SimViewError: missing/unexpected keys or a shape mismatch, in one line.
+    """
+    missing = sorted(set(expected) - set(sd))
+    unexpected = sorted(set(sd) - set(expected))
+    bad = sorted(k for k in set(sd) & set(expected) if tuple(sd[k].shape) != expected[k])
+    if missing or unexpected or bad:
+        parts = []
+        if missing:
+            parts.append(f"{len(missing)} missing keys (e.g. {', '.join(missing[:3])})")
+        if unexpected:
+            parts.append(f"{len(unexpected)} unexpected keys (e.g. {', '.join(unexpected[:3])})")
+        if bad:
+            k = bad[0]
+            parts.append(
+                f"{len(bad)} shape mismatches (e.g. {k}: file {tuple(sd[k].shape)} "
+                f"vs model {expected[k]})"
+            )
+        raise SimViewError(f"{path} is not {what}: " + "; ".join(parts))
+
+
 def load_exact(
     module: nn.Module,
     sd: Mapping[str, torch.Tensor],
@@ -209,21 +255,6 @@ def load_exact(
     Raises:
         SimViewError: missing/unexpected keys or a shape mismatch.
     """
-    target = module.state_dict()
-    missing = sorted(set(target) - set(sd))
-    unexpected = sorted(set(sd) - set(target))
-    bad = sorted(k for k in set(sd) & set(target) if tuple(sd[k].shape) != tuple(target[k].shape))
-    if missing or unexpected or bad:
-        parts = []
-        if missing:
-            parts.append(f"{len(missing)} missing keys (e.g. {', '.join(missing[:3])})")
-        if unexpected:
-            parts.append(f"{len(unexpected)} unexpected keys (e.g. {', '.join(unexpected[:3])})")
-        if bad:
-            k = bad[0]
-            parts.append(
-                f"{len(bad)} shape mismatches (e.g. {k}: file {tuple(sd[k].shape)} "
-                f"vs model {tuple(target[k].shape)})"
-            )
-        raise SimViewError(f"{path} is not {what}: " + "; ".join(parts))
+    layout = {k: tuple(v.shape) for k, v in module.state_dict().items()}
+    check_layout(layout, sd, what=what, path=path)
     module.load_state_dict(dict(sd), strict=True)

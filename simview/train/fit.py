@@ -32,6 +32,7 @@ from tqdm import tqdm
 
 from simview.errors import SimViewError
 from simview.io import atomic_path, atomic_write
+from simview.models import FINETUNE_FORMAT, Encoder, build_encoder
 from simview.train.augment import BatchAugment
 from simview.train.cache import FeatureBank, build_bank
 from simview.train.config import RESUME_FREE, FinetuneConfig
@@ -43,7 +44,7 @@ from simview.train.presets import get_preset
 log = logging.getLogger(__name__)
 
 CHECKPOINT_FORMAT = "simview-train-checkpoint/1"
-EXPORT_FORMAT = "simview-finetune/1"
+EXPORT_FORMAT = FINETUNE_FORMAT
 
 
 # --------------------------------------------------------------------------- small helpers
@@ -53,10 +54,6 @@ def atomic_save(obj: Any, path: Path) -> None:
     """``torch.save`` to a temporary file in ``path``'s directory, then ``os.replace``."""
     with atomic_path(path) as tmp:
         torch.save(obj, tmp)
-
-
-def _atomic_text(text: str, path: Path) -> None:
-    atomic_write(path, text)
 
 
 def _prepare_run_dir(run_dir: Path) -> None:
@@ -107,7 +104,7 @@ def _check_shared(encoder: nn.Module, parts: tuple[nn.Module, nn.Module]) -> Non
                 )
 
 
-def _freeze_point(cfg: FinetuneConfig, encoder: Any) -> str:
+def _freeze_point(cfg: FinetuneConfig, encoder: Encoder) -> str:
     if not get_preset(cfg.preset).partial:
         return "none"
     point = cfg.freeze_until or encoder.default_freeze
@@ -144,14 +141,6 @@ def _config_diff(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
     return [k for k in keys if k not in RESUME_FREE and a.get(k) != b.get(k)]
 
 
-def _build_encoder(cfg: FinetuneConfig) -> Any:
-    try:
-        from simview.models import build_encoder  # type: ignore[attr-defined]
-    except ImportError as e:  # pragma: no cover - until the models stage lands
-        raise SimViewError(f"the encoder registry (simview.models) is not available: {e}") from None
-    return build_encoder(cfg.encoder, weights=cfg.weights)
-
-
 # --------------------------------------------------------------------------- the loop
 
 
@@ -161,7 +150,7 @@ def finetune(
     run_dir: Path | str,
     *,
     resume: bool = False,
-    encoder: Any = None,
+    encoder: Encoder | None = None,
     on_epoch_end: Callable[[int], None] | None = None,
 ) -> Path:
     """Fine-tune an encoder on an observation directory's crops (SimView §III-B).
@@ -212,7 +201,7 @@ def finetune(
 
     rows = subsample(read_observations(obs_dir), cfg.max_per_instance, cfg.seed)
     if encoder is None:
-        encoder = _build_encoder(cfg)
+        encoder = build_encoder(cfg.encoder, weights=cfg.weights)
     size = int(encoder.preprocess.crop)
     crops = load_crops(rows, size)
     point = _freeze_point(cfg, encoder)
@@ -224,7 +213,7 @@ def finetune(
         feature_dim=int(encoder.dim),
         arch=str(encoder.arch),
         num_classes=crops.num_classes if get_preset(cfg.preset).classifier else 0,
-        extras=getattr(encoder, "extras", None),
+        extras=encoder.extras,
     ).to(device)
     if channels_last:
         model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
@@ -246,7 +235,7 @@ def finetune(
             for line in metrics_path.read_text().splitlines():
                 if line.strip() and json.loads(line)["epoch"] <= start:
                     kept.append(line + "\n")
-        _atomic_text("".join(kept), metrics_path)
+        atomic_write(metrics_path, "".join(kept))
     elif metrics_path.exists():
         metrics_path.unlink()
 
@@ -353,7 +342,7 @@ def finetune(
         "channels_last": channels_last,
         "config": cfg.to_dict(),
     }
-    _atomic_text(json.dumps(summary, indent=2) + "\n", run_dir / "summary.json")
+    atomic_write(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return export_path
 
 
@@ -410,7 +399,7 @@ def _train_epoch(
 
 
 def _export(
-    path: Path, cfg: FinetuneConfig, encoder: Any, model: SimViewModel, crops: CropSet
+    path: Path, cfg: FinetuneConfig, encoder: Encoder, model: SimViewModel, crops: CropSet
 ) -> None:
     """Write the ``simview-finetune/1`` checkpoint (docs/contracts.md)."""
 
@@ -421,7 +410,7 @@ def _export(
         {
             "format": EXPORT_FORMAT,
             "base": cfg.encoder,
-            "base_weights_sha256": getattr(encoder, "weights_sha256", None),
+            "base_weights_sha256": encoder.weights_sha256,
             "encoder": cpu(encoder.state_dict()),
             "projector": cpu(model.projector.state_dict()),
             "predictor": cpu(model.predictor.state_dict()),

@@ -12,9 +12,8 @@ SimView §III-B, following the official SimSiam (facebookresearch/simsiam, ``sim
 - classifier: one linear layer on the backbone feature, one output per instance id of the
   semantic map, initialised N(0, 0.01) with bias 0.
 
-Module indices inside the projector and predictor match the official checkpoint
-(``encoder.fc.0 … encoder.fc.7`` and ``predictor.0 … predictor.3``), so the ``simsiam-rn50``
-heads load without renaming.
+The projector and predictor are built by :mod:`simview.train.heads` in the official layout, so
+the ``simsiam-rn50`` heads in ``Encoder.extras`` load without renaming.
 """
 
 from __future__ import annotations
@@ -25,79 +24,9 @@ from collections.abc import Mapping
 import torch
 from torch import nn
 
-from simview.models.encoders import build_simsiam_predictor, build_simsiam_projector
+from simview.train.heads import head_dims, load_head, prediction_mlp, projection_mlp
 
 log = logging.getLogger(__name__)
-
-
-def projection_mlp(in_dim: int, dim: int) -> nn.Sequential:
-    """SimSiam projector: 3 linear layers with BN, the last BN without affine (SimSiam §3).
-
-    The layout is :func:`simview.models.build_simsiam_projector` (the official one, so the
-    checkpoint's ``module.encoder.fc.*`` loads into it strictly).
-
-    Args:
-        in_dim: backbone feature width d.
-        dim: output width D.
-
-    Returns:
-        Module mapping (B, d) to (B, D).
-    """
-    mlp = build_simsiam_projector(in_dim, dim)
-    # The official code keeps fc[6].bias out of training: it is followed by an affine-free BN
-    # that removes any constant shift, so it would only drift under weight decay.
-    mlp[6].bias.requires_grad_(False)
-    return mlp
-
-
-def prediction_mlp(dim: int, hidden: int) -> nn.Sequential:
-    """SimSiam predictor: bottleneck ``D → hidden → D`` (SimSiam §3), official layout.
-
-    Args:
-        dim: projector width D.
-        hidden: bottleneck width (D/4).
-
-    Returns:
-        Module mapping (B, D) to (B, D).
-    """
-    return build_simsiam_predictor(dim, hidden)
-
-
-def head_dims(encoder_dim: int, arch: str) -> tuple[int, int]:
-    """Projector width D and predictor bottleneck for a backbone.
-
-    Args:
-        encoder_dim: backbone feature width d.
-        arch: the encoder's architecture name (``Encoder.arch``).
-
-    Returns:
-        (D, D // 4): (2048, 512) for ResNet50, else (d, d // 4).
-    """
-    dim = 2048 if arch.lower().replace("-", "") == "resnet50" else int(encoder_dim)
-    return dim, max(1, dim // 4)
-
-
-def _strip(sd: Mapping[str, torch.Tensor], prefixes: tuple[str, ...]) -> dict[str, torch.Tensor]:
-    out = {}
-    for k, v in sd.items():
-        for p in prefixes:
-            if k.startswith(p):
-                k = k[len(p) :]
-                break
-        out[k] = v
-    return out
-
-
-def _load_head(module: nn.Module, sd: Mapping[str, torch.Tensor], what: str) -> None:
-    res = module.load_state_dict(
-        _strip(sd, ("module.encoder.fc.", "encoder.fc.", "fc.", "module.predictor.", "predictor.")),
-        strict=False,
-    )
-    if res.missing_keys or res.unexpected_keys:
-        raise RuntimeError(
-            f"{what} from encoder.extras does not match the SimSiam layout: "
-            f"missing {res.missing_keys}, unexpected {res.unexpected_keys}"
-        )
 
 
 class SimViewModel(nn.Module):
@@ -135,12 +64,13 @@ class SimViewModel(nn.Module):
         self.projector = projection_mlp(feature_dim, dim)
         self.predictor = prediction_mlp(dim, hidden)
         extras = dict(extras or {})
-        if isinstance(extras.get("projector"), Mapping):
-            _load_head(self.projector, extras["projector"], "projector")  # type: ignore[arg-type]
+        projector, predictor = extras.get("projector"), extras.get("predictor")
+        if isinstance(projector, Mapping):
+            load_head(self.projector, projector, "projector")
             self.projector[6].bias.requires_grad_(False)
             log.info("projector initialised from encoder.extras")
-        if isinstance(extras.get("predictor"), Mapping):
-            _load_head(self.predictor, extras["predictor"], "predictor")  # type: ignore[arg-type]
+        if isinstance(predictor, Mapping):
+            load_head(self.predictor, predictor, "predictor")
             log.info("predictor initialised from encoder.extras")
         self.classifier: nn.Linear | None = None
         if num_classes > 0:

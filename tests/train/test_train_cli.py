@@ -7,11 +7,11 @@ from simview.train import fit
 def test_finetune_cli(monkeypatch, encoder_cls, obs_dir, make_obs, tmp_path, capsys):
     seen = {}
 
-    def fake_build(cfg):
-        seen["cfg"] = cfg
+    def fake_build(spec, *, weights=None):
+        seen["spec"], seen["weights"] = spec, weights
         return encoder_cls()
 
-    monkeypatch.setattr(fit, "_build_encoder", fake_build)
+    monkeypatch.setattr(fit, "build_encoder", fake_build)
     rc = main(
         [
             "finetune",
@@ -39,17 +39,10 @@ def test_finetune_cli(monkeypatch, encoder_cls, obs_dir, make_obs, tmp_path, cap
     assert rc == 0
     out = capsys.readouterr().out.strip()
     assert out.endswith("simview.pt")
-    cfg = seen["cfg"]
-    assert (cfg.epochs, cfg.cached, cfg.pairs, cfg.max_per_instance, cfg.seed, cfg.preset) == (
-        2,
-        False,
-        "cross-view",
-        5,
-        3,
-        "b",
-    )
-    ck = torch.load(out, weights_only=True)
-    assert ck["config"]["max_per_instance"] == 5
+    assert seen == {"spec": "tiny", "weights": None}
+    cfg = torch.load(out, weights_only=True)["config"]
+    keys = ("epochs", "cached", "pairs", "max_per_instance", "seed", "preset", "encoder")
+    assert [cfg[k] for k in keys] == [2, False, "cross-view", 5, 3, "b", "tiny"]
 
     one = make_obs(tmp_path / "one", {2: 4})
     rc = main(["finetune", str(one), "--out", str(tmp_path / "r2"), "--encoder", "tiny"])
