@@ -4,6 +4,15 @@ import numpy as np
 import torch
 from torch import nn
 
+G = torch.Generator().manual_seed(0)
+X64 = torch.randn(2, 3, 64, 64, generator=G)
+X224 = torch.randn(1, 3, 224, 224, generator=G)
+
+
+def close(a: torch.Tensor, b: torch.Tensor, tol: float = 1e-5) -> None:
+    """``assert_close`` with one absolute and relative tolerance."""
+    torch.testing.assert_close(a, b, rtol=tol, atol=tol)
+
 
 def randomize_(model: nn.Module, seed: int = 0) -> nn.Module:
     """Give every parameter and BN buffer distinct random values (so a swapped key shows)."""

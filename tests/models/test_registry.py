@@ -6,8 +6,7 @@ import pytest
 import torch
 
 from simview.errors import SimViewError
-from simview.models import ENCODERS, Encoder, Preprocess, build_encoder, encoder_names
-from simview.models.encoders import RANDOM_INIT
+from simview.models import ENCODERS, RANDOM_INIT, Encoder, Preprocess, build_encoder, encoder_names
 from simview.models.registry import DEFAULT_ENCODER, Registry
 from simview.models.weights import WeightsSpec
 
@@ -114,7 +113,8 @@ def test_registry_rejects_bad_keys():
     r = Registry("thing")
     spec = WeightsSpec("f", "x")
     with pytest.raises(ValueError):
-        r.register("Upper", weights=spec)
-    r.register("ok", weights=spec)(lambda **kw: None)
+        r.register("Upper", arch="A", weights=spec)
+    r.register("ok", arch="A", weights=spec)(lambda **kw: None)
+    assert r.get("ok").arch == "A" and "ok" in r and len(r) == 1
     with pytest.raises(ValueError):
-        r.register("ok", weights=spec)
+        r.register("ok", arch="A", weights=spec)

@@ -7,8 +7,7 @@ import torch
 from models_helpers import randomize_
 
 from simview.errors import SimViewError
-from simview.models import build_encoder, sha256_file
-from simview.models.encoders import FINETUNE_FORMAT
+from simview.models import FINETUNE_FORMAT, build_encoder, sha256_file
 
 
 def _checkpoint(tmp_path, **over):
