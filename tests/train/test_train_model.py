@@ -3,21 +3,9 @@ import torch
 from torch import nn
 
 from simview.train.augment import AugmentConfig, BatchAugment
+from simview.train.heads import prediction_mlp, projection_mlp
 from simview.train.losses import SimViewTask
-from simview.train.model import SimViewModel, head_dims, prediction_mlp, projection_mlp
-
-
-def test_head_shapes():
-    assert head_dims(2048, "ResNet50") == (2048, 512)
-    assert head_dims(1280, "EfficientNet-Lite0") == (1280, 320)
-    proj = projection_mlp(16, 32)
-    lin = [m for m in proj if isinstance(m, nn.Linear)]
-    bns = [m for m in proj if isinstance(m, nn.BatchNorm1d)]
-    assert [(m.in_features, m.out_features) for m in lin] == [(16, 16), (16, 16), (16, 32)]
-    assert [b.affine for b in bns] == [True, True, False]
-    pred = prediction_mlp(32, 8)
-    lin = [m for m in pred if isinstance(m, nn.Linear)]
-    assert [(m.in_features, m.out_features) for m in lin] == [(32, 8), (8, 32)]
+from simview.train.model import SimViewModel
 
 
 def test_classifier_init():
