@@ -28,12 +28,15 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from simview.errors import SimViewError
-from simview.verify.keypoints import ImageLike, Matcher
+from simview.verify.keypoints import ImageLike, KeypointMatcher, Matcher
+
+if TYPE_CHECKING:  # annotations only: importing the memory package would load its stages
+    from simview.memory.store import Memory
 
 log = logging.getLogger(__name__)
 
@@ -160,7 +163,7 @@ def rerank(
     return order, scores
 
 
-def _check_crops(memory: Any, rows: np.ndarray) -> None:
+def _check_crops(memory: Memory, rows: np.ndarray) -> None:
     for r in rows.tolist():
         c = str(memory.crop[r]) if memory.crop[r] is not None else ""
         if not c:
@@ -175,14 +178,14 @@ def _check_crops(memory: Any, rows: np.ndarray) -> None:
             )
 
 
-def check_memory_crops(memory: Any) -> None:
+def check_memory_crops(memory: Memory) -> None:
     """Raise one clear error unless every stored vector has an existing crop file."""
     if len(memory) == 0:
         raise SimViewError("the memory is empty")
     _check_crops(memory, np.arange(len(memory)))
 
 
-def _segment_rows(memory: Any) -> dict[int, np.ndarray]:
+def _segment_rows(memory: Memory) -> dict[int, np.ndarray]:
     starts = memory.segment_starts
     ends = np.r_[starts[1:], len(memory)]
     return {
@@ -192,7 +195,7 @@ def _segment_rows(memory: Any) -> dict[int, np.ndarray]:
 
 
 def verify_rankings(
-    memory: Any,
+    memory: Memory,
     query_images: Sequence[ImageLike],
     query_features: np.ndarray,
     rankings: Sequence[Any],
@@ -228,8 +231,6 @@ def verify_rankings(
             "must agree in number"
         )
     if matcher is None:
-        from simview.verify.keypoints import KeypointMatcher
-
         matcher = KeypointMatcher()
     seg = _segment_rows(memory)
     out = []
@@ -285,7 +286,7 @@ def evenly_spaced(n: int, m: int) -> np.ndarray:
 
 
 def keypoint_rankings(
-    memory: Any,
+    memory: Memory,
     query_images: Sequence[ImageLike],
     per_instance: int = 3,
     matcher: Matcher | None = None,
@@ -310,8 +311,6 @@ def keypoint_rankings(
     if per_instance < 1:
         raise SimViewError(f"views per instance must be >= 1, got {per_instance}")
     if matcher is None:
-        from simview.verify.keypoints import KeypointMatcher
-
         matcher = KeypointMatcher()
     seg = _segment_rows(memory)
     picks = {i: rows[evenly_spaced(len(rows), per_instance)] for i, rows in seg.items()}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -81,3 +83,20 @@ def test_clip_rejects_text_only(tmp_path):
     torch.save({"token_embedding.weight": torch.zeros(4, 8)}, tmp_path / "x.pt")
     with pytest.raises(SimViewError, match="missing keys"):
         build_encoder("clip-rn50", weights=tmp_path / "x.pt")
+
+
+def test_without_open_clip_the_models_import_and_clip_names_the_extra(monkeypatch):
+    code = (
+        "import sys; sys.modules['open_clip'] = None\n"
+        "import simview.models as m\n"
+        "from simview.errors import SimViewError\n"
+        "assert 'clip-rn50' in m.encoder_names()\n"
+        "assert m.encoder_arch('clip-vitb16') == 'CLIP-ViT-B/16'\n"
+        "try:\n"
+        "    m.build_encoder('clip-rn50', load=False)\n"
+        "except SimViewError as e:\n"
+        "    print(e)\n"
+    )
+    monkeypatch.setenv("PYTHONPATH", ":".join(sys.path))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "pip install 'simview[clip]'" in out.stdout
