@@ -70,13 +70,8 @@ class Preprocess:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Preprocess:
-        """Inverse of :meth:`to_dict`."""
-        return cls(
-            resize=int(d["resize"]),
-            crop=int(d["crop"]),
-            mean=tuple(float(v) for v in d["mean"]),  # type: ignore[arg-type]
-            std=tuple(float(v) for v in d["std"]),  # type: ignore[arg-type]
-        )
+        """Inverse of :meth:`to_dict` (``__post_init__`` checks mean/std and makes float tuples)."""
+        return cls(resize=int(d["resize"]), crop=int(d["crop"]), mean=d["mean"], std=d["std"])
 
 
 ImageLike = str | Path | np.ndarray | Image.Image

@@ -56,6 +56,10 @@ def atomic_save(obj: Any, path: Path) -> None:
         torch.save(obj, tmp)
 
 
+def _atomic_text(text: str, path: Path) -> None:
+    atomic_write(path, text)
+
+
 def _prepare_run_dir(run_dir: Path) -> None:
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -235,7 +239,7 @@ def finetune(
             for line in metrics_path.read_text().splitlines():
                 if line.strip() and json.loads(line)["epoch"] <= start:
                     kept.append(line + "\n")
-        atomic_write(metrics_path, "".join(kept))
+        _atomic_text("".join(kept), metrics_path)
     elif metrics_path.exists():
         metrics_path.unlink()
 
@@ -342,7 +346,7 @@ def finetune(
         "channels_last": channels_last,
         "config": cfg.to_dict(),
     }
-    atomic_write(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    _atomic_text(json.dumps(summary, indent=2) + "\n", run_dir / "summary.json")
     return export_path
 
 
