@@ -55,7 +55,10 @@ def weights_dirs() -> list[Path]:
     dirs = []
     env = os.environ.get(ENV_DIR)
     if env:
-        dirs.append(Path(env).expanduser())
+        d = Path(env).expanduser()
+        if d.exists() and not d.is_dir():
+            raise SimViewError(f"${ENV_DIR} = {env} is a file, not a directory of weight files")
+        dirs.append(d)
     dirs.append(Path.home() / ".cache" / "simview" / "weights")
     return dirs
 
