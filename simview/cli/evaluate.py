@@ -6,10 +6,15 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from simview.cli.common import parse_size
 from simview.errors import SimViewError
+from simview.eval.config import EvalConfig, demo_config, paper_config
+from simview.eval.report import markdown_tables
+
+if TYPE_CHECKING:
+    from simview.eval.run import EvalOutcome
 
 
 def _csv(text: str) -> tuple[str, ...]:
@@ -104,46 +109,56 @@ def _add_settings(p: argparse.ArgumentParser) -> None:
     )
 
 
+#: Settings flag (argparse dest) → (stage record of EvalConfig, "" = the config itself; field).
+_FLAGS = {
+    "trials": ("", "trials"),
+    "queries_per_instance": ("queries", "per_trial"),
+    "query_pool": ("queries", "pool"),
+    "query_seed": ("queries", "seed"),
+    "finetune_seed": ("finetune", "seed"),
+    "epochs": ("finetune", "epochs"),
+    "spacing": ("explore", "spacing"),
+    "headings": ("explore", "headings"),
+    "size": ("explore", "size"),
+    "presets": ("ari", "presets"),
+    "verify": ("verify", "enabled"),
+    "verify_rows": ("verify", "rows"),
+    "verify_queries_per_instance": ("verify", "queries_per_instance"),
+    "verify_top": ("verify", "top"),
+    "verify_views": ("verify", "views"),
+    "features": ("verify", "features"),
+    "navigate": ("nav", "enabled"),
+    "nav_per_instance": ("nav", "per_instance"),
+    "nav_seed": ("nav", "seed"),
+    "nav_figures": ("nav", "figures"),
+}
+
+
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The settings flags given, as changes for :meth:`EvalConfig.replace`."""
     o: dict[str, Any] = {}
-    simple = {
-        "trials": "trials",
-        "queries_per_instance": "queries_per_instance",
-        "query_pool": "query_pool",
-        "query_seed": "query_seed",
-        "finetune_seed": "finetune_seed",
-        "epochs": "epochs",
-        "spacing": "explore_spacing",
-        "headings": "explore_headings",
-        "size": "explore_size",
-        "presets": "ari_presets",
-        "verify": "verify",
-        "verify_rows": "verify_rows",
-        "verify_queries_per_instance": "verify_queries_per_instance",
-        "verify_top": "verify_top",
-        "verify_views": "verify_views",
-        "features": "verify_features",
-        "navigate": "navigate",
-        "nav_per_instance": "nav_per_instance",
-        "nav_seed": "nav_seed",
-        "nav_figures": "nav_figures",
-    }
-    for a, f in simple.items():
-        v = getattr(args, a, None)
+
+    def put(section: str, name: str, value: Any) -> None:
+        if section:
+            o.setdefault(section, {})[name] = value
+        else:
+            o[name] = value
+
+    for dest, (section, name) in _FLAGS.items():
+        v = getattr(args, dest, None)
         if v is not None:
-            o[f] = v
+            put(section, name, v)
     if getattr(args, "finetune_runs", None) is not None:
-        o["finetune_runs"] = None if args.finetune_runs == 0 else args.finetune_runs
+        put("finetune", "runs", None if args.finetune_runs == 0 else args.finetune_runs)
     if getattr(args, "max_per_instance", None) is not None:
-        o["max_per_instance"] = None if args.max_per_instance == 0 else args.max_per_instance
-    if "ari_presets" in o and not o["ari_presets"]:
-        o["ari_pretrained"] = False
+        mpi = args.max_per_instance
+        put("finetune", "max_per_instance", None if mpi == 0 else mpi)
+    if getattr(args, "presets", None) is not None and not args.presets:
+        put("ari", "pretrained", False)
     return o
 
 
-def _print_outcome(outcome: Any, started: float) -> None:
-    from simview.eval.report import markdown_tables
-
+def _print_outcome(outcome: EvalOutcome, started: float) -> None:
     md = markdown_tables(outcome.results)
     first = md.split("\n### ")[0]
     print()
@@ -162,22 +177,24 @@ def _say(msg: str) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from simview.eval.pipeline import EvalConfig, evaluate, paper_config
+    # the evaluation reaches torch (training, encoders); imported here so that `simview --help`
+    # and the other commands stay fast
+    from simview.eval.run import evaluate
+    from simview.train.presets import get_preset
 
     t0 = time.perf_counter()
     o = _overrides(args)
     if args.encoders is not None:
         o["encoders"] = args.encoders
+    ft = o.setdefault("finetune", {})
     if args.backbones is not None:
-        o["finetune_backbones"] = args.backbones
+        ft["backbones"] = args.backbones
     if args.finetune is not None:
-        o["finetune_preset"] = None if args.finetune.lower() == "none" else args.finetune.lower()
-    if o.get("finetune_preset"):
-        from simview.train.presets import get_preset
-
-        get_preset(o["finetune_preset"])
+        ft["preset"] = None if args.finetune.lower() == "none" else args.finetune.lower()
+    if ft.get("preset"):
+        get_preset(ft["preset"])
     try:
-        cfg = paper_config(**o) if args.paper else EvalConfig(**o)
+        cfg = paper_config(**o) if args.paper else EvalConfig().replace(**o)
     except TypeError as e:  # pragma: no cover - a programming error in the mapping above
         raise SimViewError(f"bad settings: {e}") from None
     outcome = evaluate(args.homes, args.out, cfg, overwrite=args.overwrite, progress=_say)
@@ -186,8 +203,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from simview.eval.demo import run_demo
-    from simview.eval.pipeline import demo_config
+    from simview.eval.demo import run_demo  # torch, as in _cmd_evaluate
 
     t0 = time.perf_counter()
     cfg = demo_config(**_overrides(args))
@@ -258,7 +274,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "pools, register with effnet-lite0, fine-tune SimView (preset b), evaluate over 10 "
         "trials and write the report. About 40 minutes on a 2-core CPU; re-running reuses "
         "finished stages. --navigate (a few minutes more) and --verify (about an hour more on "
-        "2 cores) add the issue-8 tables.",
+        "2 cores) add the verification and navigation tables.",
     )
     d.add_argument("--out", type=Path, required=True, metavar="DIR")
     d.add_argument("--seeds", type=_seeds, default=(0, 1, 2), help="home seeds (default 0,1,2)")

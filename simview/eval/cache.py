@@ -15,9 +15,9 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from simview.eval.report import write_atomic
+from simview.io import atomic_write
 
-__all__ = ["file_fingerprint", "is_fresh", "stage_key", "write_stamp"]
+__all__ = ["file_fingerprint", "is_fresh", "safe_name", "stage_key", "write_stamp"]
 
 
 def file_fingerprint(paths: Iterable[Path]) -> list[list[Any]]:
@@ -57,4 +57,10 @@ def write_stamp(stamp: Path, key: str, what: Any, seconds: float) -> None:
         "seconds": round(seconds, 3),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    write_atomic(stamp, json.dumps(doc, indent=1, default=str) + "\n")
+    stamp.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(stamp, json.dumps(doc, indent=1, default=str) + "\n")
+
+
+def safe_name(name: str) -> str:
+    """``name`` usable as one path component (other characters become ``_``)."""
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)

@@ -1,7 +1,7 @@
 """``simview demo`` (``make demo``): the main job on the embedded default world.
 
-Generates the default procedural homes (seeds 0, 1, 2), then runs :func:`simview.eval.pipeline.
-evaluate` with :func:`~simview.eval.pipeline.demo_config` (explore, query pool, register with
+Generates the default procedural homes (seeds 0, 1, 2), then runs :func:`simview.eval.run.evaluate`
+with :func:`~simview.eval.config.demo_config` (explore, query pool, register with
 ``effnet-lite0``, fine-tune SimView preset b, 10 trials, ARI, figures, report). Sized to finish
 within 40 minutes on a 2-core CPU; ``timings.json`` records every stage against its budget.
 Re-running on the same directory reuses every stage that is up to date.
@@ -24,8 +24,12 @@ from typing import Any
 from simview import __version__
 from simview.errors import SimViewError
 from simview.eval.cache import is_fresh, stage_key, write_stamp
-from simview.eval.pipeline import EvalConfig, EvalOutcome, Progress, Timings, demo_config, evaluate
-from simview.eval.report import write_atomic
+from simview.eval.config import EvalConfig, demo_config
+from simview.eval.run import EvalOutcome, evaluate
+from simview.eval.stages import Progress, Timings
+from simview.io import atomic_write
+from simview.scene.generate import generate_home
+from simview.scene.hm3d_io import write_scene
 
 __all__ = ["DEMO_MARKER", "DEMO_SEEDS", "generate_homes", "run_demo"]
 
@@ -47,9 +51,6 @@ def generate_homes(
     Returns:
         The scene directories, in seed order.
     """
-    from simview.scene.generate import generate_home
-    from simview.scene.hm3d_io import write_scene
-
     say = progress or (lambda s: None)
     dirs = []
     for seed in seeds:
@@ -109,7 +110,7 @@ def run_demo(
     out.mkdir(parents=True, exist_ok=True)
     cfg = cfg or demo_config()
     marker: dict[str, Any] = {"seeds": list(seeds), "simview_version": __version__}
-    write_atomic(out / DEMO_MARKER, json.dumps(marker) + "\n")
+    atomic_write(out / DEMO_MARKER, json.dumps(marker) + "\n")
     timings = Timings()
     homes = generate_homes(out, seeds, timings, progress)
     return evaluate(

@@ -61,7 +61,6 @@ __all__ = [
     "render_html",
     "tables",
     "verification_table",
-    "write_atomic",
     "write_report",
 ]
 
@@ -78,13 +77,6 @@ METRICS = {
 DASH = "—"
 #: Marks the rows scored on the verification subset.
 SUBSET_MARK = " †"
-
-
-def write_atomic(path: Path, data: bytes | str) -> Path:
-    """Write ``data`` to ``path`` through a temp file in the same directory + ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return atomic_write(path, data)
 
 
 def fmt_mean_std(ms: dict[str, Any] | None, digits: int = 3) -> str:
@@ -448,14 +440,15 @@ def write_report(results: dict[str, Any], out_dir: Path) -> dict[str, Path]:
         name → path of each file written.
     """
     out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     results = dict(results)
     results.setdefault("format", RESULTS_FORMAT)
     paths = {
-        "results": write_atomic(
+        "results": atomic_write(
             out_dir / "results.json", json.dumps(results, indent=2, allow_nan=True) + "\n"
         ),
-        "tables": write_atomic(out_dir / "tables.md", markdown_tables(results)),
-        "report": write_atomic(out_dir / "report.html", render_html(results, out_dir)),
+        "tables": atomic_write(out_dir / "tables.md", markdown_tables(results)),
+        "report": atomic_write(out_dir / "report.html", render_html(results, out_dir)),
     }
     return paths
 

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from simview.eval.report import write_atomic
+from simview.io import atomic_write
 
 __all__ = ["ChargedMatcher", "SubsetRanking", "keypoint_subset", "verify_subset"]
 
@@ -119,7 +119,8 @@ class SubsetRanking:
     def save(self, path: Path) -> Path:
         """Write as JSON (atomically)."""
         doc = {k: np.asarray(getattr(self, k)).tolist() for k in self.__dataclass_fields__}
-        return write_atomic(path, json.dumps(doc) + "\n")
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        return atomic_write(path, json.dumps(doc) + "\n")
 
     @classmethod
     def load(cls, path: Path) -> SubsetRanking:

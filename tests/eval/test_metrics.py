@@ -165,7 +165,9 @@ def test_metric_code_does_not_import_torch():
 
     code = (
         "import sys, simview.eval, simview.eval.metrics, simview.eval.ari, simview.eval.report, "
-        "simview.eval.figures, simview.eval.aggregate, simview.eval.pipeline; "
+        "simview.eval.figures, simview.eval.aggregate, simview.eval.config, simview.eval.homes, "
+        "simview.eval.plan, simview.eval.pool, simview.eval.scoring, simview.eval.results, "
+        "simview.eval.report_figures; "
         "print('torch' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

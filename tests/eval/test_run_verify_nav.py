@@ -7,24 +7,22 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from eval_helpers import TINY as BASE
+from eval_helpers import TINY_VN as TINY
+from eval_helpers import VERIFY_NAV
 from PIL import Image
 
 from simview.cli.main import main
 from simview.errors import SimViewError
+from simview.eval.config import EvalConfig
 from simview.eval.metrics import score_rankings
-from simview.eval.pipeline import EvalConfig, evaluate, verification_subset
+from simview.eval.pool import read_pool, verification_subset
 from simview.eval.report import fmt_mean_std
+from simview.eval.run import evaluate
+from simview.eval.verification import SubsetRanking
 from simview.verify import keypoints
 from simview.verify.keypoints import Features, MatcherStats, PairResult
 
-TINY = {
-    **BASE,
-    "encoders": ("effnet-lite0",),
-    "ari_presets": (),
-    "ari_pretrained": False,
-}
-ISSUE8 = dict(verify=True, navigate=True, verify_queries_per_instance=1, nav_per_instance=2)
+CFG = EvalConfig().replace(**TINY, **VERIFY_NAV)
 
 
 class FakeKeypointMatcher:
@@ -57,13 +55,13 @@ def fake_inliers(q: str, c: str) -> int:
 
 
 @pytest.fixture(scope="module")
-def run8(tmp_path_factory, tiny_scene_dir):
-    out = tmp_path_factory.mktemp("issue8") / "report"
+def run_vn(tmp_path_factory, tiny_scene_dir):
+    out = tmp_path_factory.mktemp("verify-nav") / "report"
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(keypoints, "KeypointMatcher", FakeKeypointMatcher)
-        res = evaluate([tiny_scene_dir], out, EvalConfig(**TINY, **ISSUE8)).results
+        res = evaluate([tiny_scene_dir], out, CFG).results
         t1 = json.loads((out / "timings.json").read_text())
-        again = evaluate([tiny_scene_dir], out, EvalConfig(**TINY, **ISSUE8), overwrite=True)
+        again = evaluate([tiny_scene_dir], out, CFG, overwrite=True)
     t2 = json.loads((out / "timings.json").read_text())
     return out, res, again.results, t1, t2
 
@@ -78,10 +76,10 @@ def _rows(md: str, section: str) -> list[list[str]]:
 
 
 @pytest.mark.slow
-def test_navigation_table_equals_results_json_and_the_runs(run8):
+def test_navigation_table_equals_results_json_and_the_runs(run_vn):
     from simview.nav.navigate import read_run, summary
 
-    out, res, _, _, _ = run8
+    out, res, _, _, _ = run_vn
     back = json.loads((out / "results.json").read_text())
     nav = back["navigation"]
     assert [m["method"] for m in nav["methods"]] == [
@@ -122,17 +120,15 @@ def test_navigation_table_equals_results_json_and_the_runs(run8):
 
 
 @pytest.mark.slow
-def test_verification_rows_scored_on_one_subset_beside_the_embedding(run8, tiny_scene_dir):
-    from simview.eval.pipeline import read_pool
-    from simview.eval.verification import SubsetRanking
+def test_verification_rows_scored_on_one_subset_beside_the_embedding(run_vn, tiny_scene_dir):
     from simview.memory.retrieve import retrieve
     from simview.memory.store import Memory
     from simview.verify.rerank import VerifyConfig, ranked_ids, verify_rankings
 
-    out, res, _, _, _ = run8
+    out, res, _, _, _ = run_vn
     w = out / "work" / "tinyhome"
     pool = read_pool(w / "queries")
-    sub = verification_subset(pool, EvalConfig(**TINY, **ISSUE8))
+    sub = verification_subset(pool, CFG)
     n_inst = len(np.unique(pool.instance_id))
     assert len(sub) == n_inst  # 1 query per instance
     by = {m["method"]: m for m in res["methods"]}
@@ -174,8 +170,8 @@ def test_verification_rows_scored_on_one_subset_beside_the_embedding(run8, tiny_
 
 
 @pytest.mark.slow
-def test_rerun_reuses_verification_and_navigation(run8):
-    _, res, again, t1, t2 = run8
+def test_rerun_reuses_verification_and_navigation(run_vn):
+    _, res, again, t1, t2 = run_vn
     stages = {"verify", "keypoints", "episodes", "navigate", "navigate-verify"}
     assert stages <= {s["stage"] for s in t1["stages"]}
     assert all(not s["cached"] for s in t1["stages"] if s["stage"] in stages)
@@ -195,10 +191,11 @@ def test_navigate_needs_the_scene(tmp_path):
         pq.write_table(pa.table(tab), d / name)
         (d / "instances.json").write_text(json.dumps({"scene": "x", "scene_dir": None}))
     with pytest.raises(SimViewError, match="--navigate needs each home's scene"):
-        evaluate([w], tmp_path / "r", EvalConfig(encoders=("effnet-lite0",), navigate=True))
+        cfg = EvalConfig(encoders=("effnet-lite0",)).replace(nav={"enabled": True})
+        evaluate([w], tmp_path / "r", cfg)
 
 
-def test_cli_issue8_flags_map_onto_the_config():
+def test_cli_verify_and_navigate_flags_map_onto_the_config():
     from simview.cli.evaluate import _overrides
     from simview.cli.main import build_parser
 
@@ -208,14 +205,15 @@ def test_cli_issue8_flags_map_onto_the_config():
              "--verify-queries-per-instance", "3", "--nav-per-instance", "4", "--features",
              "disk", "--nav-figures", "0"]
         )  # fmt: skip
-        cfg = EvalConfig(**_overrides(args))
-        assert cfg.verify and cfg.navigate and cfg.verify_rows == ("simview", "keypoints")
-        assert (cfg.verify_queries_per_instance, cfg.nav_per_instance) == (3, 4)
-        assert cfg.verify_features == "disk" and cfg.nav_figures == 0
-        plain = EvalConfig(**_overrides(build_parser().parse_args(cmd)))
-        assert not plain.verify and not plain.navigate
+        cfg = EvalConfig().replace(**_overrides(args))
+        v, n = cfg.verify, cfg.nav
+        assert v.enabled and n.enabled and v.rows == ("simview", "keypoints")
+        assert (v.queries_per_instance, n.per_instance) == (3, 4)
+        assert v.features == "disk" and n.figures == 0
+        plain = EvalConfig().replace(**_overrides(build_parser().parse_args(cmd)))
+        assert not plain.verify.enabled and not plain.nav.enabled
     with pytest.raises(SimViewError, match="--verify-rows"):
-        EvalConfig(verify_rows=("simview", "bogus"))
+        EvalConfig().replace(verify={"rows": ("simview", "bogus")})
 
 
 def test_cli_bad_verify_rows_is_one_line(tmp_path, capsys, tiny_scene_dir):

@@ -1,25 +1,14 @@
 import json
-import re
-from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
-from eval_helpers import TINY
+from eval_helpers import TINY, fake_obs_dir
 
 from simview.cli.main import main
-from simview.errors import SimViewError
-from simview.eval.pipeline import (
-    EvalConfig,
-    check_out_dir,
-    demo_config,
-    differences_from_paper,
-    evaluate,
-    paper_config,
-    resolve_homes,
-)
+from simview.eval.config import EvalConfig, paper_config
+from simview.eval.homes import resolve_homes
 from simview.eval.report import fmt_mean_std
+from simview.eval.run import evaluate
 
 
 def _cells(md: str, prefix: str) -> list[str]:
@@ -32,7 +21,7 @@ def test_tiny_end_to_end_report_matches_results(tmp_path, monkeypatch, tiny_scen
     monkeypatch.setenv("SIMVIEW_WEIGHTS", str(tmp_path / "no-weights"))  # dinov2 is missing
     scene_dir = tiny_scene_dir
     out = tmp_path / "report"
-    res = evaluate([scene_dir], out, EvalConfig(**TINY)).results
+    res = evaluate([scene_dir], out, EvalConfig().replace(**TINY)).results
     for name in ("report.html", "results.json", "tables.md", "timings.json"):
         assert (out / name).is_file()
     back = json.loads((out / "results.json").read_text())
@@ -68,51 +57,13 @@ def test_tiny_end_to_end_report_matches_results(tmp_path, monkeypatch, tiny_scen
     assert html.count("data:image/png;base64,") == len(back["figures"]) >= 3
     assert "src='figures/" not in html  # self-contained
     # a re-run reuses every stage and gives the same numbers
-    again = evaluate([scene_dir], out, EvalConfig(**TINY), overwrite=True).results
+    again = evaluate([scene_dir], out, EvalConfig().replace(**TINY), overwrite=True).results
     t = json.loads((out / "timings.json").read_text())
     assert all(s["cached"] for s in t["stages"] if s["stage"] not in ("score", "ari", "figures"))
     assert [m["average"] for m in again["methods"]] == [m["average"] for m in res["methods"]]
     # the work dir is accepted as a home too
     homes = resolve_homes([out / "work" / "tinyhome"])
     assert homes[0].query_dir == out / "work" / "tinyhome" / "queries"
-
-
-def _fake_obs_dir(d: Path, scene_dir=None) -> Path:
-    d.mkdir(parents=True)
-    pq.write_table(
-        pa.table({"obs_id": [0], "instance_id": [1], "crop": ["crops/a.png"]}),
-        d / "observations.parquet",
-    )
-    (d / "instances.json").write_text(
-        json.dumps({"scene": "x", "scene_dir": scene_dir, "instances": []})
-    )
-    return d
-
-
-def test_home_without_queries_is_one_clear_error(tmp_path):
-    _fake_obs_dir(tmp_path / "w" / "explore")
-    with pytest.raises(SimViewError, match="has no queries"):
-        resolve_homes([tmp_path / "w"])
-    with pytest.raises(SimViewError, match="neither a scene directory"):
-        resolve_homes([tmp_path])
-
-
-def test_encoder_listed_twice_and_bad_settings():
-    with pytest.raises(SimViewError, match="twice"):
-        EvalConfig(encoders=("effnet-lite0", "effnet-lite0"))
-    with pytest.raises(SimViewError):
-        EvalConfig(query_pool=5, queries_per_instance=10)
-    with pytest.raises(SimViewError):
-        EvalConfig(trials=0)
-
-
-def test_existing_report_dir_refused_unless_overwrite(tmp_path):
-    (tmp_path / "r").mkdir()
-    (tmp_path / "r" / "old.txt").write_text("x")
-    with pytest.raises(SimViewError, match="--overwrite"):
-        check_out_dir(tmp_path / "r", overwrite=False)
-    assert check_out_dir(tmp_path / "r", overwrite=True) == (tmp_path / "r").resolve()
-    assert check_out_dir(tmp_path / "new", overwrite=False).is_dir()
 
 
 @pytest.mark.parametrize(
@@ -137,22 +88,10 @@ def test_cli_bad_input_one_line(tmp_path, capsys, argv_tail, needle, tiny_scene_
 
 
 def test_cli_home_without_queries(tmp_path, capsys):
-    _fake_obs_dir(tmp_path / "w" / "explore")
+    fake_obs_dir(tmp_path / "w" / "explore")
     rc = main(["evaluate", "--homes", str(tmp_path / "w"), "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "has no queries" in err[0]
-
-
-def test_paper_settings_and_differences():
-    assert differences_from_paper(paper_config()) == []
-    diffs = differences_from_paper(demo_config())
-    assert any(d.startswith("fine-tuning epochs: 10 here, 100") for d in diffs)
-    assert any("exploration grid spacing" in d for d in diffs)
-    assert paper_config().n_finetune_runs == 10 and demo_config().n_finetune_runs == 1
-    assert re.search(
-        r"K = 10",
-        " ".join(__import__("simview.eval.pipeline", fromlist=["x"]).protocol_lines(demo_config())),
-    )
 
 
 def test_demo_refuses_a_foreign_directory(tmp_path, capsys):
@@ -191,6 +130,8 @@ def test_cli_settings_map_onto_the_config():
     )
     o = _overrides(args)
     cfg = paper_config(**o)
-    assert (cfg.trials, cfg.finetune_runs, cfg.max_per_instance) == (3, None, None)
-    assert cfg.explore_size == (64, 48) and cfg.ari_presets == () and not cfg.ari_pretrained
-    assert cfg.n_finetune_runs == 3 and cfg.epochs == 100
+    assert (cfg.trials, cfg.finetune.runs, cfg.finetune.max_per_instance) == (3, None, None)
+    assert cfg.explore.size == (64, 48) and cfg.ari.presets == () and not cfg.ari.pretrained
+    assert cfg.n_finetune_runs == 3 and cfg.finetune.epochs == 100
+    # the flags not given keep the preset's values
+    assert cfg.explore.spacing == 0.30 and cfg.explore.headings == 12

@@ -1,4 +1,4 @@
-"""Report: latency column, verification rows / table and the navigation table (issue 8)."""
+"""Report: latency column, verification rows / table and the navigation table."""
 
 import numpy as np
 import pytest

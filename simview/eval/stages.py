@@ -1,0 +1,531 @@
+"""The cached stages of an evaluation: each runs ``(home, cache, stage settings, inputs) -> Path``.
+
+:class:`StageCache` runs a stage's function unless its outputs are up to date (the stamps of
+:mod:`simview.eval.cache`), times it and reports progress. Every stage writes under the home's
+work directory ``REPORT_DIR/work/<home>/`` (:meth:`StageCache.home_dir`):
+
+- ``explore/``: the observation directory (``simview explore``);
+- ``queries/``: a query *pool* of goal images per instance, rendered once;
+- ``split-<seed>/``: the train half of each instance's observations (appendix Table III);
+- ``memory/<name>/`` + ``qfeat/<name>.npy``: the memory of the observations and the pool's
+  query features, per encoder (pretrained) and per fine-tuned checkpoint;
+- ``finetune/<backbone>-<preset>-s<seed>/``: SimView fine-tuning runs;
+- ``verify/<row>.json``: verified / keypoint rankings of the verification subset; stored-crop
+  keypoint features are cached in ``REPORT_DIR/work/keypoint-features``;
+- ``episodes/`` + ``nav/<method>/``: InstanceImageNav episodes whose goal images come from the
+  query pool, and one ``simview navigate`` run per method.
+
+This module imports the upstream stages (and so torch, through training).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from simview.errors import SimViewError
+from simview.eval.ari import split_views
+from simview.eval.cache import file_fingerprint, is_fresh, safe_name, stage_key, write_stamp
+from simview.eval.config import (
+    ExploreSettings,
+    FinetuneSettings,
+    NavSettings,
+    QuerySettings,
+    VerifySettings,
+)
+from simview.eval.homes import HomeSource
+from simview.eval.plan import checkpoint_of, weights_file
+from simview.eval.pool import QueryPool
+from simview.eval.verification import ChargedMatcher, SubsetRanking
+from simview.io import atomic_path, atomic_write
+from simview.memory import encoding
+from simview.memory.store import Memory
+from simview.nav.episodes import EpisodeConfig, make_episodes
+from simview.nav.navigate import NavConfig, run_navigation
+from simview.observe.explore import ExploreConfig
+from simview.observe.explore import explore as run_explore
+from simview.observe.queries import QueryConfig, make_queries
+from simview.observe.table import write_table
+from simview.scene.hm3d_io import load_scene
+from simview.train.config import FinetuneConfig
+from simview.train.fit import finetune as run_finetune
+from simview.train.presets import get_preset
+from simview.verify import keypoints
+from simview.verify.rerank import VerifyConfig
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "FEATURE_CACHE",
+    "Progress",
+    "StageCache",
+    "Timings",
+    "embed_seconds",
+    "episodes",
+    "explore",
+    "finetune",
+    "keypoint_config",
+    "navigate",
+    "new_matcher",
+    "observation_halves",
+    "queries",
+    "read_query_features",
+    "register",
+    "split",
+    "verify_config",
+    "verify_row",
+]
+
+Progress = Callable[[str], None]
+
+#: Directory (under ``REPORT_DIR/work``) caching keypoint features of stored crops.
+FEATURE_CACHE = "keypoint-features"
+#: Pool crops embedded to measure the latency of a memory cached without it.
+LATENCY_SAMPLE = 64
+
+
+@dataclass
+class Timings:
+    """Stage timings of a run (written to ``timings.json``)."""
+
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    t0: float = field(default_factory=time.perf_counter)
+
+    def add(self, home: str, stage: str, seconds: float, cached: bool) -> None:
+        """Record one stage."""
+        self.rows.append(
+            {"home": home, "stage": stage, "seconds": round(seconds, 3), "cached": cached}
+        )
+
+    def per_stage(self) -> dict[str, float]:
+        """Seconds per stage name, summed over homes."""
+        out: dict[str, float] = {}
+        for r in self.rows:
+            out[r["stage"]] = round(out.get(r["stage"], 0.0) + r["seconds"], 3)
+        return out
+
+    def to_json(self, budgets: Sequence[tuple[str, float]]) -> dict[str, Any]:
+        """The ``timings.json`` document."""
+        per = self.per_stage()
+        bud = dict(budgets)
+        return {
+            "total_s": round(time.perf_counter() - self.t0, 3),
+            "per_stage_s": per,
+            "budget_s": bud,
+            "over_budget": [k for k, v in per.items() if k in bud and v > bud[k]],
+            "stages": self.rows,
+        }
+
+
+class StageCache:
+    """Runs stages unless their outputs are up to date; times them and reports progress.
+
+    Args:
+        work: ``REPORT_DIR/work``.
+        timings: where stage timings are recorded.
+        progress: called with one line per stage.
+    """
+
+    def __init__(self, work: Path, timings: Timings, progress: Progress | None = None) -> None:
+        self.work = work
+        self.timings = timings
+        self._say = progress or (lambda s: None)
+
+    def say(self, msg: str) -> None:
+        """Log ``msg`` and pass it to the progress callback."""
+        log.info(msg)
+        self._say(msg)
+
+    def home_dir(self, home: HomeSource) -> Path:
+        """The work directory of ``home`` (created)."""
+        d = self.work / safe_name(home.name)
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+
+    def run(
+        self,
+        home: HomeSource,
+        stage: str,
+        key_obj: Any,
+        stamp: Path,
+        outputs: Sequence[Path],
+        fn: Callable[[], None],
+    ) -> bool:
+        """Run ``fn`` unless its outputs are fresh; returns True when reused."""
+        key = stage_key(key_obj)
+        t0 = time.perf_counter()
+        if is_fresh(stamp, key, outputs):
+            self.timings.add(home.name, stage, time.perf_counter() - t0, True)
+            self.say(f"[{home.name}] {stage}: reusing {stamp.parent}")
+            return True
+        self.say(f"[{home.name}] {stage} ...")
+        fn()
+        dt = time.perf_counter() - t0
+        write_stamp(stamp, key, key_obj, dt)
+        self.timings.add(home.name, stage, dt, False)
+        self.say(f"[{home.name}] {stage}: {dt:.1f} s")
+        return False
+
+
+def _dir_fp(d: Path, names: Sequence[str]) -> list[list[Any]]:
+    return file_fingerprint([d / n for n in names])
+
+
+def _scene_fp(scene_dir: Path) -> list[list[Any]]:
+    return file_fingerprint(sorted(scene_dir.iterdir()))
+
+
+def _weights_fp(spec: str) -> Any:
+    ckpt = checkpoint_of(spec)
+    if ckpt is not None:
+        return file_fingerprint([ckpt])
+    found, _ = weights_file(spec)
+    return file_fingerprint([found]) if found is not None else None
+
+
+# ------------------------------------------------------------------------ observations, queries
+
+
+def explore(home: HomeSource, cache: StageCache, cfg: ExploreSettings) -> Path:
+    """The home's observation directory: given, or explored (``work/<home>/explore``)."""
+    if home.obs_dir is not None:
+        return home.obs_dir
+    scene_dir = home.scene_dir
+    assert scene_dir is not None  # resolve_homes: a home without observations has a scene
+    w = cache.home_dir(home)
+    ecfg = ExploreConfig(
+        spacing=cfg.spacing, headings=cfg.headings, width=cfg.size[0], height=cfg.size[1]
+    )
+    out = w / "explore"
+
+    def run() -> None:
+        res = run_explore(load_scene(scene_dir), out, ecfg, scene_dir=scene_dir, overwrite=True)
+        cache.say(f"[{home.name}] {res.line()}")
+
+    key = {"scene": _scene_fp(scene_dir), "explore": dataclasses.asdict(ecfg)}
+    cache.run(home, "explore", key, w / "explore.stamp.json", [out / "observations.parquet"], run)
+    return out
+
+
+def queries(home: HomeSource, cache: StageCache, cfg: QuerySettings, obs_dir: Path) -> Path:
+    """The home's query directory: given, or its pool rendered (``work/<home>/queries``)."""
+    if home.query_dir is not None:
+        return home.query_dir
+    qcfg = QueryConfig(per_instance=cfg.pool, seed=cfg.seed)
+    if home.scene_dir is None:
+        raise SimViewError(f"home {home.name} has no queries and no scene to render them from")
+    w = cache.home_dir(home)
+    out = w / "queries"
+    scene_dir = home.scene_dir
+
+    def run() -> None:
+        summary = make_queries(
+            load_scene(scene_dir), out, qcfg, scene_dir=scene_dir, obs_dir=obs_dir, overwrite=True
+        )
+        short = summary.get("shortfall") or []
+        if short:
+            cache.say(f"[{home.name}] queries: instances short of {qcfg.per_instance}: {short}")
+
+    key = {
+        "scene": _scene_fp(scene_dir),
+        "obs": _dir_fp(obs_dir, ["observations.parquet", "free_space.npy"]),
+        "queries": dataclasses.asdict(qcfg),
+    }
+    cache.run(home, "queries", key, w / "queries.stamp.json", [out / "queries.parquet"], run)
+    return out
+
+
+def _observation_table(obs_dir: Path) -> pa.Table:
+    """The whole ``observations.parquet`` (the split stage's only read of that table)."""
+    return pq.read_table(obs_dir / "observations.parquet")
+
+
+def observation_halves(obs_dir: Path, seed: int) -> dict[str, np.ndarray]:
+    """obs_ids of the ``"train"`` / ``"test"`` half of each instance's observations."""
+    tab = _observation_table(obs_dir)
+    s = split_views(np.asarray(tab.column("instance_id").to_numpy()), seed)
+    obs_ids = np.asarray(tab.column("obs_id").to_numpy(), np.int64)
+    return {"train": obs_ids[s.train], "test": obs_ids[s.test]}
+
+
+def split(home: HomeSource, cache: StageCache, seed: int, obs_dir: Path) -> Path:
+    """The observation directory of the train half (``work/<home>/split-<seed>``)."""
+    w = cache.home_dir(home)
+    out = w / f"split-{seed}"
+
+    def run() -> None:
+        tab = _observation_table(obs_dir)
+        s = split_views(np.asarray(tab.column("instance_id").to_numpy()), seed)
+        out.mkdir(parents=True, exist_ok=True)
+        sub = tab.take(pa.array(s.train))
+        crops = [str((obs_dir / c).resolve()) for c in sub.column("crop").to_pylist()]
+        i = sub.column_names.index("crop")
+        sub = sub.set_column(i, "crop", pa.array(crops, pa.string()))
+        write_table(sub, out / "observations.parquet")
+        for name in ("instances.json", "free_space.npy", "free_space.json"):
+            if (obs_dir / name).is_file():
+                shutil.copyfile(obs_dir / name, out / name)
+        doc = {"split_of": str(obs_dir), "seed": seed, "half": "train", "crops": sub.num_rows}
+        atomic_write(out / "summary.json", json.dumps(doc, indent=1) + "\n")
+
+    key = {"obs": _dir_fp(obs_dir, ["observations.parquet"]), "seed": seed}
+    stamp = w / f"split-{seed}.stamp.json"
+    cache.run(home, "split", key, stamp, [out / "observations.parquet"], run)
+    return out
+
+
+# ------------------------------------------------------------------------ memories, fine-tuning
+
+
+def _qfeat_path(cache: StageCache, home: HomeSource, name: str) -> Path:
+    return cache.home_dir(home) / "qfeat" / f"{name}.npy"
+
+
+def register(
+    home: HomeSource,
+    cache: StageCache,
+    name: str,
+    spec: str,
+    obs_dir: Path,
+    pool: QueryPool | None,
+    stage: str,
+) -> Path:
+    """Memory ``work/<home>/memory/<name>`` of the observations (+ the pool's query features)."""
+    w = cache.home_dir(home)
+    mem_dir = w / "memory" / name
+    qf_path = _qfeat_path(cache, home, name)
+
+    def run() -> None:
+        enc = encoding.build_encoder(spec)
+        Memory.build(obs_dir, enc, encoder_spec=spec).save(mem_dir)
+        if pool is None:
+            return
+        t0 = time.perf_counter()
+        q = encoding.embed(enc, list(pool.crop))
+        _write_latency(qf_path, time.perf_counter() - t0, len(q), sample=False)
+        with atomic_path(qf_path, suffix=".npy") as tmp:
+            np.save(tmp, q.astype(np.float32))
+
+    key = {
+        "spec": spec,
+        "weights": _weights_fp(spec),
+        "obs": _dir_fp(obs_dir, ["observations.parquet"]),
+        "queries": None if pool is None else _dir_fp(pool.query_dir, ["queries.parquet"]),
+    }
+    outputs = [mem_dir / "header.json"] + ([qf_path] if pool is not None else [])
+    cache.run(home, stage, key, w / "memory" / f"{name}.stamp.json", outputs, run)
+    return mem_dir
+
+
+def read_query_features(
+    home: HomeSource, cache: StageCache, name: str, pool: QueryPool
+) -> np.ndarray:
+    """(P, D) features of the pool's queries stored by :func:`register`."""
+    qf_path = _qfeat_path(cache, home, name)
+    q = np.load(qf_path)
+    if len(q) != len(pool.crop):
+        raise SimViewError(
+            f"{qf_path}: {len(q)} query features for {len(pool.crop)} queries; remove it"
+        )
+    return q
+
+
+def embed_seconds(
+    home: HomeSource, cache: StageCache, name: str, spec: str, pool: QueryPool
+) -> float:
+    """Seconds per query of embedding the pool with ``spec`` (recorded by :func:`register`).
+
+    A memory registered before latency was recorded gets it measured now on the first
+    ``LATENCY_SAMPLE`` pool crops (one batch).
+    """
+    qf_path = _qfeat_path(cache, home, name)
+    lat = _read_latency(qf_path)
+    if lat is None:
+        enc = encoding.build_encoder(spec)
+        crops = list(pool.crop[:LATENCY_SAMPLE])
+        encoding.embed(enc, crops[:2])  # warm-up, as the main run is warm after its memory
+        t0 = time.perf_counter()
+        encoding.embed(enc, crops)
+        _write_latency(qf_path, time.perf_counter() - t0, len(crops), sample=True)
+        lat = _read_latency(qf_path)
+        assert lat is not None
+    return lat
+
+
+def _latency_path(qf_path: Path) -> Path:
+    return qf_path.with_name(qf_path.stem + ".latency.json")
+
+
+def _write_latency(qf_path: Path, seconds: float, n: int, *, sample: bool) -> None:
+    doc = {
+        "embed_s": round(seconds, 6),
+        "queries": n,
+        "per_query_s": seconds / max(n, 1),
+        "measured_on": "a sample of the pool" if sample else "the whole pool, as registered",
+    }
+    qf_path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(_latency_path(qf_path), json.dumps(doc) + "\n")
+
+
+def _read_latency(qf_path: Path) -> float | None:
+    try:
+        return float(json.loads(_latency_path(qf_path).read_text())["per_query_s"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def finetune(
+    home: HomeSource,
+    cache: StageCache,
+    cfg: FinetuneSettings,
+    backbone: str,
+    preset: str,
+    seed: int,
+    train_dir: Path,
+    tag: str = "",
+) -> Path:
+    """SimView checkpoint of ``backbone`` fine-tuned on ``train_dir`` with ``preset``, ``seed``."""
+    partial = get_preset(preset).partial
+    fcfg = FinetuneConfig(
+        encoder=backbone,
+        preset=preset,
+        epochs=cfg.epochs,
+        batch_size=cfg.batch_size,
+        cached=cfg.cached if (cfg.cached is None or partial) else False,
+        bank_size=cfg.bank_size,
+        max_per_instance=cfg.max_per_instance,
+        seed=seed,
+    )
+    run_dir = cache.home_dir(home) / "finetune" / f"{tag}{safe_name(backbone)}-{preset}-s{seed}"
+    ckpt = run_dir / "simview.pt"
+
+    def run() -> None:
+        if run_dir.exists():
+            shutil.rmtree(run_dir)
+        run_finetune(train_dir, fcfg, run_dir)
+
+    key = {
+        "train": _dir_fp(train_dir, ["observations.parquet"]),
+        "weights": _weights_fp(backbone),
+        "config": fcfg.to_dict(),
+    }
+    stamp = run_dir.with_name(run_dir.name + ".stamp.json")
+    cache.run(home, "finetune", key, stamp, [ckpt], run)
+    return ckpt
+
+
+# ------------------------------------------------------------------------ verification, navigation
+
+
+def keypoint_config(cfg: VerifySettings) -> keypoints.KeypointConfig:
+    """The keypoint features and matcher settings of the verification rows."""
+    return keypoints.KeypointConfig(features=cfg.features)
+
+
+def verify_config(cfg: VerifySettings) -> VerifyConfig:
+    """The re-ranking settings of the verification rows."""
+    return VerifyConfig(top_n=cfg.top, per_instance=cfg.views)
+
+
+def new_matcher(cache: StageCache, cfg: VerifySettings) -> ChargedMatcher:
+    """A keypoint matcher for one home, its stored-crop features cached under the work dir."""
+    return ChargedMatcher(
+        keypoints.KeypointMatcher(keypoint_config(cfg), cache.work / FEATURE_CACHE)
+    )
+
+
+def verify_row(
+    home: HomeSource,
+    cache: StageCache,
+    cfg: VerifySettings,
+    row_key: str,
+    stage: str,
+    key_obj: dict[str, Any],
+    compute: Callable[[], SubsetRanking],
+) -> SubsetRanking:
+    """Run (or reuse) one verification row's rankings of the subset; returns them."""
+    out = cache.home_dir(home) / "verify" / f"{safe_name(row_key)}.json"
+
+    def run() -> None:
+        compute().save(out)
+
+    key = {**key_obj, "keypoints": dataclasses.asdict(keypoint_config(cfg))}
+    cache.run(home, stage, key, out.with_name(out.stem + ".stamp.json"), [out], run)
+    return SubsetRanking.load(out)
+
+
+def episodes(
+    home: HomeSource, cache: StageCache, cfg: NavSettings, obs_dir: Path, query_dir: Path
+) -> Path:
+    """InstanceImageNav episodes of a home, goal images from its query pool."""
+    ecfg = EpisodeConfig(per_instance=cfg.per_instance, seed=cfg.seed)
+    w = cache.home_dir(home)
+    out = w / "episodes"
+
+    def run() -> None:
+        if out.exists():  # ours: an earlier (maybe interrupted) run of this stage
+            shutil.rmtree(out)
+        doc = make_episodes(obs_dir, out, ecfg, queries_dir=query_dir)
+        cache.say(
+            f"[{home.name}] episodes: {doc['episodes_total']} for "
+            f"{doc['goal_instances'] - len(doc['skipped'])} of {doc['goal_instances']} "
+            "goal instances"
+        )
+
+    key = {
+        "obs": _dir_fp(obs_dir, ["observations.parquet", "free_space.npy", "free_space.json"]),
+        "queries": _dir_fp(query_dir, ["queries.parquet"]),
+        "scene": None if home.scene_dir is None else _scene_fp(home.scene_dir),
+        "episodes": dataclasses.asdict(ecfg),
+    }
+    cache.run(home, "episodes", key, w / "episodes.stamp.json", [out / "episodes.json"], run)
+    return out
+
+
+def navigate(
+    home: HomeSource,
+    cache: StageCache,
+    cfg: VerifySettings,
+    name: str,
+    mem_dir: Path,
+    ep_dir: Path,
+    verify: bool,
+) -> Path:
+    """One ``simview navigate`` run of a home with one memory (optionally verified)."""
+    ncfg = NavConfig(
+        verify=verify,
+        verify_top=cfg.top,
+        verify_views=cfg.views,
+        features=cfg.features,
+        feature_cache=str(cache.work / FEATURE_CACHE) if verify else None,
+    )
+    out = cache.home_dir(home) / "nav" / safe_name(name)
+
+    def run() -> None:
+        run_navigation([mem_dir], [ep_dir], out, ncfg, overwrite=True, progress=cache.say)
+
+    key = {
+        "memory": _dir_fp(mem_dir, ["header.json", "vectors.npy", "observations.parquet"]),
+        "episodes": _dir_fp(ep_dir, ["episodes.json", "regions.npz"]),
+        "nav": dataclasses.asdict(ncfg),
+    }
+    cache.run(
+        home,
+        "navigate-verify" if verify else "navigate",
+        key,
+        out.with_name(out.name + ".stamp.json"),
+        [out / "results.json", out / "episodes.jsonl"],
+        run,
+    )
+    return out

@@ -1,0 +1,109 @@
+import json
+import re
+
+import pytest
+
+from simview.errors import SimViewError
+from simview.eval.config import (
+    EvalConfig,
+    demo_config,
+    differences_from_paper,
+    paper_config,
+    protocol_lines,
+    settings_record,
+)
+
+# results.json "settings" of the two presets as the flat config recorded them (format 1)
+DEMO = json.loads(
+    '{"encoders": null, "run_encoders": ["effnet-lite0"], "finetune_preset": "b", '
+    '"finetune_backbones": null, "trials": 10, "queries_per_instance": 10, "query_pool": 30, '
+    '"query_seed": 0, "finetune_runs": 1, "finetune_seed": 0, "explore_spacing": 0.6, '
+    '"explore_headings": 8, "explore_size": [320, 240], "epochs": 10, "batch_size": 32, '
+    '"max_per_instance": 24, "cached": null, "bank_size": 4, "ari_presets": ["b"], '
+    '"ari_pretrained": true, "ari_split_seed": 0, "ari_reuse_main": true, "ari_n_init": 10, '
+    '"figure_queries": 4, "ranked": 5, "paper": false, "budgets": [["generate", 90.0], '
+    '["explore", 240.0], ["queries", 300.0], ["split", 10.0], ["register", 360.0], '
+    '["finetune", 600.0], ["register-simview", 360.0], ["score", 15.0], ["ari", 60.0], '
+    '["figures", 90.0]], "verify": false, "verify_rows": ["simview", "pretrained", '
+    '"keypoints"], "verify_queries_per_instance": 2, "verify_top": 5, "verify_views": 3, '
+    '"verify_features": "aliked", "navigate": false, "nav_per_instance": 3, "nav_seed": 0, '
+    '"nav_figures": 1, "n_finetune_runs": 1}'
+)
+PAPER = {
+    **DEMO,
+    "run_encoders": None,
+    "query_pool": 100,
+    "finetune_runs": None,
+    "explore_spacing": 0.30,
+    "explore_headings": 12,
+    "explore_size": [640, 480],
+    "epochs": 100,
+    "max_per_instance": None,
+    "cached": False,
+    "bank_size": 8,
+    "ari_presets": ["a", "b", "c", "d"],
+    "ari_reuse_main": False,
+    "paper": True,
+    "budgets": [],
+    "n_finetune_runs": 10,
+}
+
+
+def _as_json(d):
+    return json.loads(json.dumps(d))
+
+
+def test_presets_record_the_same_settings_as_before():
+    assert _as_json(settings_record(demo_config())) == DEMO
+    assert list(settings_record(demo_config())) == list(DEMO)  # same keys, same order
+    assert _as_json(settings_record(paper_config())) == PAPER
+    # one name for the exploration spacing: the demo keeps 0.6, the paper 0.30
+    assert demo_config().explore.spacing == 0.6 and paper_config().explore.spacing == 0.30
+    assert EvalConfig().explore == demo_config().explore
+
+
+def test_replace_changes_one_field_of_a_stage_and_keeps_the_rest():
+    cfg = paper_config(trials=3, explore={"headings": 4}, finetune={"runs": 2})
+    assert cfg.trials == 3 and cfg.explore.headings == 4 and cfg.explore.spacing == 0.30
+    assert cfg.explore.size == (640, 480) and cfg.finetune.epochs == 100
+    assert cfg.n_finetune_runs == 2 and cfg.paper
+    with pytest.raises(TypeError):
+        EvalConfig().replace(explore={"spacin": 1.0})
+
+
+@pytest.mark.parametrize(
+    "changes, needle",
+    [
+        ({"encoders": ("effnet-lite0", "effnet-lite0")}, "twice"),
+        ({"finetune": {"backbones": ("a", "a")}}, "--backbones lists 'a' twice"),
+        ({"queries": {"pool": 5, "per_trial": 10}}, "--query-pool"),
+        ({"trials": 0}, "trials must be >= 1"),
+        ({"queries": {"per_trial": 0}}, "queries-per-instance must be >= 1"),
+        ({"finetune": {"epochs": 0}}, "epochs must be >= 1"),
+        ({"finetune": {"runs": 0}}, "finetune-runs"),
+        ({"explore": {"spacing": 0.0}}, "spacing must be > 0"),
+        ({"ari": {"presets": ("b", "b")}}, "preset twice"),
+        ({"verify": {"rows": ()}}, "--verify-rows"),
+        ({"verify": {"features": "sift"}}, "aliked or disk"),
+        ({"verify": {"top": 0}}, "verify-top must be >= 1"),
+        ({"nav": {"figures": -1}}, "nav-figures"),
+        ({"nav": {"per_instance": 0}}, "nav-per-instance"),
+    ],
+)
+def test_bad_settings_are_one_clear_error(changes, needle):
+    with pytest.raises(SimViewError, match=re.escape(needle)):
+        EvalConfig().replace(**changes)
+
+
+def test_paper_settings_and_differences():
+    assert differences_from_paper(paper_config()) == []
+    diffs = differences_from_paper(demo_config())
+    assert any(d.startswith("fine-tuning epochs: 10 here, 100") for d in diffs)
+    assert any(d.startswith("exploration grid spacing (m): 0.6 here, 0.3 in") for d in diffs)
+    assert any(d.startswith("exploration frame size (px): 320x240 here, 640x480") for d in diffs)
+    assert any(d.startswith("cached frozen-part bank") and "auto" in d for d in diffs)
+    assert paper_config().n_finetune_runs == 10 and demo_config().n_finetune_runs == 1
+    assert re.search(r"K = 10", " ".join(protocol_lines(demo_config())))
+    on = demo_config(verify={"enabled": True}, nav={"enabled": True})
+    assert len(protocol_lines(on)) == len(protocol_lines(demo_config())) + 3
+
