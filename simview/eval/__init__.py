@@ -1,8 +1,13 @@
 """Evaluation: the paper's mAP protocol, error analysis, ARI, figures and the report (SimView §IV).
 
-:mod:`simview.eval.metrics`, :mod:`~simview.eval.ari`, :mod:`~simview.eval.report` and
-:mod:`~simview.eval.figures` need no torch; :mod:`~simview.eval.pipeline` reaches the upstream
-stages (and torch) lazily.
+One job per module: :mod:`~simview.eval.config` (settings and presets),
+:mod:`~simview.eval.homes`, :mod:`~simview.eval.plan` (the table's rows),
+:mod:`~simview.eval.pool` (query pool and draws), :mod:`~simview.eval.stages` (cached stages),
+:mod:`~simview.eval.scoring` (per-home scores), :mod:`~simview.eval.report_figures`,
+:mod:`~simview.eval.results` (``results.json``), :mod:`~simview.eval.report` and
+:mod:`~simview.eval.run` (:func:`~simview.eval.run.evaluate`, which composes them). Only
+:mod:`~simview.eval.stages`, :mod:`~simview.eval.run` and :mod:`~simview.eval.demo` import
+torch (through training and the encoders); the metric code and the modules above them do not.
 """
 
 from simview.eval.ari import ViewSplit, kmeans_ari, split_views

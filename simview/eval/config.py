@@ -305,8 +305,9 @@ class EvalConfig:
         top: dict[str, Any] = {}
         for name, value in changes.items():
             current = getattr(self, name)
-            if dataclasses.is_dataclass(current) and isinstance(value, Mapping):
-                value = dataclasses.replace(current, **value)  # type: ignore[type-var]
+            stage = dataclasses.is_dataclass(current) and not isinstance(current, type)
+            if stage and isinstance(value, Mapping):
+                value = dataclasses.replace(current, **value)
             top[name] = value
         return dataclasses.replace(self, **top)
 

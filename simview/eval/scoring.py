@@ -261,7 +261,7 @@ class HomeScores:
     short: Mapping[int, int]
     methods: Mapping[str, MethodScores]
     ari: Mapping[str, AriScore]
-    verify: Mapping[str, VerifyScores]
+    verify: Mapping[str, VerifyScores] = field(default_factory=dict)
     keypoint_work: KeypointWork | None = None
     episodes_dir: Path | None = None
     nav_runs: Mapping[str, Path] = field(default_factory=dict)

@@ -27,11 +27,21 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from simview.io import atomic_write
+from simview.memory.retrieve import retrieve
+from simview.memory.store import Memory
+from simview.verify.keypoints import Features, ImageLike, KeypointMatcher, load_rgb
+from simview.verify.rerank import (
+    VerifiedRanking,
+    VerifyConfig,
+    check_memory_crops,
+    keypoint_rankings,
+    ranked_ids,
+    verify_rankings,
+)
 
 __all__ = ["ChargedMatcher", "SubsetRanking", "keypoint_subset", "verify_subset"]
 
@@ -47,19 +57,17 @@ class ChargedMatcher:
             cache, in memory and on disk, serves the stored crops).
     """
 
-    def __init__(self, matcher: Any) -> None:
+    def __init__(self, matcher: KeypointMatcher) -> None:
         self.m = matcher
-        self._query: dict[str, tuple[Any, float]] = {}
+        self._query: dict[str, tuple[Features, float]] = {}
         self._pairs: dict[tuple[str, str], tuple[int, float]] = {}
         self._charged: set[str] = set()
         self.charged_s = 0.0
         self.stored_s = 0.0
         self.stored: set[str] = set()
 
-    def query_features(self, query: Any) -> tuple[Any, float]:
+    def query_features(self, query: ImageLike) -> tuple[Features, float]:
         """Features of a query image and the seconds their extraction took (measured once)."""
-        from simview.verify.keypoints import load_rgb
-
         key = str(query)
         hit = self._query.get(key)
         if hit is None:
@@ -68,7 +76,7 @@ class ChargedMatcher:
             hit = self._query[key] = (f, _clock() - t0)
         return hit
 
-    def inliers(self, query: Any, crop: Any) -> int:
+    def inliers(self, query: ImageLike, crop: ImageLike) -> int:
         """Inliers of (query, stored crop); charges the query's extraction once and the pair."""
         fq, tq = self.query_features(query)
         q = str(query)
@@ -152,10 +160,8 @@ def _charge(
 
 
 def _collect(
-    rows: np.ndarray, res: Sequence[Any], charged: list[float], width: int
+    rows: np.ndarray, res: Sequence[VerifiedRanking], charged: list[float], width: int
 ) -> SubsetRanking:
-    from simview.verify.rerank import ranked_ids
-
     return SubsetRanking(
         rows=np.asarray(rows, np.int64),
         ids=ranked_ids(res, width),
@@ -167,11 +173,11 @@ def _collect(
 
 
 def verify_subset(
-    memory: Any,
+    memory: Memory,
     crops: Sequence[str],
     qfeat: np.ndarray,
     rows: np.ndarray,
-    cfg: Any,
+    cfg: VerifyConfig,
     matcher: ChargedMatcher,
     width: int,
     progress: Callable[[int, int], None] | None = None,
@@ -191,9 +197,6 @@ def verify_subset(
     Returns:
         :class:`SubsetRanking` (latency: verification only; add the embedding time).
     """
-    from simview.memory.retrieve import retrieve
-    from simview.verify.rerank import check_memory_crops, verify_rankings
-
     check_memory_crops(memory)
     rows = np.asarray(rows, np.int64)
     q = np.asarray(qfeat, np.float32)[rows]
@@ -208,7 +211,7 @@ def verify_subset(
 
 
 def keypoint_subset(
-    memory: Any,
+    memory: Memory,
     crops: Sequence[str],
     rows: np.ndarray,
     per_instance: int,
@@ -230,8 +233,6 @@ def keypoint_subset(
     Returns:
         :class:`SubsetRanking` (latency: matching only, no embedding).
     """
-    from simview.verify.rerank import keypoint_rankings
-
     rows = np.asarray(rows, np.int64)
     imgs = [str(crops[r]) for r in rows.tolist()]
     charged: list[float] = []

@@ -39,3 +39,35 @@ def fake_obs_dir(d, scene_dir=None):
         json.dumps({"scene": "x", "scene_dir": scene_dir, "instances": []})
     )
     return d
+
+
+def array_memory(vectors, instance_id, categories):
+    """A Memory straight from arrays (rows already sorted by instance id; obs_id = row)."""
+    import numpy as np
+
+    from simview.memory.store import FORMAT_VERSION, InstanceRecord, Memory, MemoryHeader, Source
+
+    v = np.asarray(vectors, np.float32)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    iid = np.asarray(instance_id, np.int32)
+    n, d = v.shape
+    ids = sorted(set(iid.tolist()))
+    header = MemoryHeader(
+        encoder="fake",
+        encoder_spec="fake",
+        weights=None,
+        weights_sha256="0" * 64,
+        preprocess={},
+        dim=d,
+        dtype="float32",
+        count=n,
+        n_instances=len(ids),
+        sources=(Source("/nowhere", "s", None, None, n, 0),),
+        format_version=FORMAT_VERSION,
+    )
+    instances = {
+        i: InstanceRecord(i, categories[i], 0, None, None, None, int((iid == i).sum())) for i in ids
+    }
+    rows = np.arange(n, dtype=np.int64)
+    crops = np.asarray([f"/crops/{k}.png" for k in range(n)], object)
+    return Memory(header, v, rows, iid, crops, np.zeros(n, np.int32), rows, instances)

@@ -106,4 +106,3 @@ def test_paper_settings_and_differences():
     assert re.search(r"K = 10", " ".join(protocol_lines(demo_config())))
     on = demo_config(verify={"enabled": True}, nav={"enabled": True})
     assert len(protocol_lines(on)) == len(protocol_lines(demo_config())) + 3
-
