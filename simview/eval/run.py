@@ -337,7 +337,7 @@ def _verification(
     vcfg = cfg.verify
     sub = verification_subset(pool, cfg)
     rerank = stages.verify_config(vcfg)
-    w = cache.home_dir(home)
+    work_dir = cache.home_dir(home)
     matcher: list[ChargedMatcher] = []
 
     def get_matcher() -> ChargedMatcher:
@@ -371,9 +371,9 @@ def _verification(
             key = {
                 **common,
                 "memory": file_fingerprint(
-                    [w / "memory" / base.mem_key / n for n in _MEMORY_FILES]
+                    [work_dir / "memory" / base.mem_key / n for n in _MEMORY_FILES]
                 ),
-                "qfeat": file_fingerprint([w / "qfeat" / f"{base.mem_key}.npy"]),
+                "qfeat": file_fingerprint([work_dir / "qfeat" / f"{base.mem_key}.npy"]),
                 "verify": dataclasses.asdict(rerank),
             }
 
@@ -405,7 +405,8 @@ def _verification(
             res = stages.verify_row(home, cache, vcfg, vp.key, "keypoints", key, compute_kp)
             base_latency = 0.0
         if not np.array_equal(res.rows, sub):
-            raise SimViewError(f"{w / 'verify'}: cached rankings of other queries; remove it")
+            where = work_dir / "verify"
+            raise SimViewError(f"{where}: cached rankings of other queries; remove it")
         out[vp.key] = score_subset(res, base.ranking, pool, cats, base_latency)
     work = None
     if matcher:

@@ -203,18 +203,19 @@ def explore(home: HomeSource, cache: StageCache, cfg: ExploreSettings) -> Path:
         return home.obs_dir
     scene_dir = home.scene_dir
     assert scene_dir is not None  # resolve_homes: a home without observations has a scene
-    w = cache.home_dir(home)
+    work_dir = cache.home_dir(home)
     ecfg = ExploreConfig(
         spacing=cfg.spacing, headings=cfg.headings, width=cfg.size[0], height=cfg.size[1]
     )
-    out = w / "explore"
+    out = work_dir / "explore"
 
     def run() -> None:
         res = run_explore(load_scene(scene_dir), out, ecfg, scene_dir=scene_dir, overwrite=True)
         cache.say(f"[{home.name}] {res.line()}")
 
     key = {"scene": _scene_fp(scene_dir), "explore": dataclasses.asdict(ecfg)}
-    cache.run(home, "explore", key, w / "explore.stamp.json", [out / "observations.parquet"], run)
+    stamp = work_dir / "explore.stamp.json"
+    cache.run(home, "explore", key, stamp, [out / "observations.parquet"], run)
     return out
 
 
@@ -225,8 +226,8 @@ def queries(home: HomeSource, cache: StageCache, cfg: QuerySettings, obs_dir: Pa
     qcfg = QueryConfig(per_instance=cfg.pool, seed=cfg.seed)
     if home.scene_dir is None:
         raise SimViewError(f"home {home.name} has no queries and no scene to render them from")
-    w = cache.home_dir(home)
-    out = w / "queries"
+    work_dir = cache.home_dir(home)
+    out = work_dir / "queries"
     scene_dir = home.scene_dir
 
     def run() -> None:
@@ -242,7 +243,7 @@ def queries(home: HomeSource, cache: StageCache, cfg: QuerySettings, obs_dir: Pa
         "obs": _dir_fp(obs_dir, ["observations.parquet", "free_space.npy"]),
         "queries": dataclasses.asdict(qcfg),
     }
-    cache.run(home, "queries", key, w / "queries.stamp.json", [out / "queries.parquet"], run)
+    cache.run(home, "queries", key, work_dir / "queries.stamp.json", [out / "queries.parquet"], run)
     return out
 
 
@@ -261,8 +262,8 @@ def observation_halves(obs_dir: Path, seed: int) -> dict[str, np.ndarray]:
 
 def split(home: HomeSource, cache: StageCache, seed: int, obs_dir: Path) -> Path:
     """The observation directory of the train half (``work/<home>/split-<seed>``)."""
-    w = cache.home_dir(home)
-    out = w / f"split-{seed}"
+    work_dir = cache.home_dir(home)
+    out = work_dir / f"split-{seed}"
 
     def run() -> None:
         tab = _observation_table(obs_dir)
@@ -280,7 +281,7 @@ def split(home: HomeSource, cache: StageCache, seed: int, obs_dir: Path) -> Path
         atomic_write(out / "summary.json", json.dumps(doc, indent=1) + "\n")
 
     key = {"obs": _dir_fp(obs_dir, ["observations.parquet"]), "seed": seed}
-    stamp = w / f"split-{seed}.stamp.json"
+    stamp = work_dir / f"split-{seed}.stamp.json"
     cache.run(home, "split", key, stamp, [out / "observations.parquet"], run)
     return out
 
@@ -302,8 +303,8 @@ def register(
     stage: str,
 ) -> Path:
     """Memory ``work/<home>/memory/<name>`` of the observations (+ the pool's query features)."""
-    w = cache.home_dir(home)
-    mem_dir = w / "memory" / name
+    work_dir = cache.home_dir(home)
+    mem_dir = work_dir / "memory" / name
     qf_path = _qfeat_path(cache, home, name)
 
     def run() -> None:
@@ -324,7 +325,7 @@ def register(
         "queries": None if pool is None else _dir_fp(pool.query_dir, ["queries.parquet"]),
     }
     outputs = [mem_dir / "header.json"] + ([qf_path] if pool is not None else [])
-    cache.run(home, stage, key, w / "memory" / f"{name}.stamp.json", outputs, run)
+    cache.run(home, stage, key, work_dir / "memory" / f"{name}.stamp.json", outputs, run)
     return mem_dir
 
 
@@ -470,8 +471,8 @@ def episodes(
 ) -> Path:
     """InstanceImageNav episodes of a home, goal images from its query pool."""
     ecfg = EpisodeConfig(per_instance=cfg.per_instance, seed=cfg.seed)
-    w = cache.home_dir(home)
-    out = w / "episodes"
+    work_dir = cache.home_dir(home)
+    out = work_dir / "episodes"
 
     def run() -> None:
         if out.exists():  # ours: an earlier (maybe interrupted) run of this stage
@@ -489,7 +490,7 @@ def episodes(
         "scene": None if home.scene_dir is None else _scene_fp(home.scene_dir),
         "episodes": dataclasses.asdict(ecfg),
     }
-    cache.run(home, "episodes", key, w / "episodes.stamp.json", [out / "episodes.json"], run)
+    cache.run(home, "episodes", key, work_dir / "episodes.stamp.json", [out / "episodes.json"], run)
     return out
 
 
