@@ -1,9 +1,9 @@
 """The rows of an evaluation: methods, verification rows and navigation methods.
 
-This module must import without torch: the encoder registry (which imports torch) is reached
-in :func:`_registry` only, on use. :func:`_registry`, :func:`checkpoint_of` and
-:func:`checkpoint_spec` are the only places the evaluation reads the registry or parses a
-``simview:PATH`` spec.
+This module must import without torch: :mod:`simview.models` (which imports torch) is reached
+in :func:`_models` only, on use. Encoder specs are parsed by
+:meth:`simview.models.EncoderSpec.parse` and architectures and weight files come from the
+registry (:func:`simview.models.encoder_arch`, :func:`simview.models.weights_file`).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
+from typing import cast
 
 from simview.errors import SimViewError
 from simview.eval.cache import safe_name
@@ -31,11 +32,6 @@ __all__ = [
     "plan_verify_rows",
     "weights_file",
 ]
-
-#: Prefix of an encoder spec that names a fine-tuned checkpoint (``simview:PATH``); the same
-#: as :data:`simview.models.registry.SIMVIEW_PREFIX`, repeated so that planning needs no torch
-#: (tests/eval/test_plan.py checks that they agree).
-SIMVIEW_PREFIX = "simview:"
 
 
 @dataclass(frozen=True)
@@ -61,54 +57,33 @@ class MethodPlan:
     note: str = ""
 
 
-def _registry() -> tuple[ModuleType, ModuleType]:
-    """The encoder registry and the weights finder (import torch, so reached on use only)."""
-    from simview.models import registry, weights
+def _models() -> ModuleType:
+    """:mod:`simview.models`, imported on use: it imports torch, and planning must not."""
+    import simview.models as models
 
-    return registry, weights
+    return models
 
 
 def checkpoint_of(spec: str) -> Path | None:
-    """The checkpoint of a ``simview:PATH`` spec (``~`` expanded), None for a registry key."""
-    if not spec.startswith(SIMVIEW_PREFIX):
-        return None
-    return Path(spec[len(SIMVIEW_PREFIX) :]).expanduser()
+    """The checkpoint of a ``simview:PATH`` spec (absolute), None for a registry key."""
+    return cast(Path | None, _models().EncoderSpec.parse(spec).checkpoint)
 
 
 def checkpoint_spec(ckpt: Path) -> str:
     """The encoder spec of a fine-tuned checkpoint."""
-    return f"{SIMVIEW_PREFIX}{ckpt}"
+    models = _models()
+    return str(models.EncoderSpec.parse(f"{models.SIMVIEW_PREFIX}{ckpt}"))
 
 
 def weights_file(name: str) -> tuple[Path | None, str]:
     """A registered encoder's weights: (the file found or None, the expected file name)."""
-    registry, weights = _registry()
-    spec = registry.ENCODERS.get(name).weights
-    return weights.find_weights(spec), spec.filename
-
-
-#: Architectures of the registered encoders, so that a row whose weights are missing can name
-#: its architecture without building the network (building the large ones takes seconds).
-_KNOWN_ARCH = {
-    "effnet-lite0": "EfficientNet-Lite0",
-    "simsiam-rn50": "ResNet50",
-    "simclr-rn50": "ResNet50",
-    "dinov2-vitb14": "ViT-B/14",
-    "clip-rn50": "CLIP-ModifiedResNet50",
-    "clip-vitb16": "CLIP-ViT-B/16",
-}
+    models = _models()
+    return models.weights_file(name), models.ENCODERS.get(name).weights.filename
 
 
 def _arch_of(name: str) -> str:
-    if name in _KNOWN_ARCH:
-        return _KNOWN_ARCH[name]
-    try:
-        from simview.models import build_encoder  # torch, as _registry
-
-        return str(build_encoder(name, load=False).arch)
-    except Exception as e:  # architecture lookup is cosmetic; never fail the run on it
-        log.debug("arch of %s unknown: %s", name, e)
-        return ""
+    """The architecture of a registered encoder, from the registry (no network is built)."""
+    return str(_models().encoder_arch(name))
 
 
 def plan_methods(cfg: EvalConfig) -> list[MethodPlan]:
@@ -119,23 +94,23 @@ def plan_methods(cfg: EvalConfig) -> list[MethodPlan]:
     Raises:
         SimViewError: an unknown encoder name, or a backbone that is not a registry key.
     """
-    known = _registry()[0].encoder_names()
+    known = _models().encoder_names()
     names = list(cfg.encoders) if cfg.encoders is not None else known
     plans: list[MethodPlan] = []
     present: list[str] = []
     for name in names:
-        path = checkpoint_of(name)
-        if path is not None:
-            ok = path.is_file()
+        parsed = _models().EncoderSpec.parse(name) if name.startswith("simview:") else None
+        if parsed is not None and parsed.checkpoint is not None:
+            ok = parsed.checkpoint.is_file()
             plans.append(
                 MethodPlan(
-                    key=f"ckpt-{safe_name(path.stem)}",
-                    label=f"fine-tuned checkpoint {path.name}",
+                    key=parsed.safe_key,
+                    label=f"fine-tuned checkpoint {parsed.checkpoint.name}",
                     arch="",
-                    spec=checkpoint_spec(path.resolve()),
+                    spec=str(parsed),
                     kind="checkpoint",
                     status="ok" if ok else "missing",
-                    note="" if ok else f"checkpoint missing: {path}",
+                    note="" if ok else f"checkpoint missing: {parsed.checkpoint}",
                 )
             )
             continue

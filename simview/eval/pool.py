@@ -7,11 +7,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from simview.errors import SimViewError
 from simview.eval.config import EvalConfig
 from simview.eval.metrics import sample_queries
+from simview.observe.table import read_queries
 
 __all__ = ["QueryPool", "read_pool", "trial_draws", "verification_subset"]
 
@@ -38,39 +38,44 @@ class QueryPool:
 
 
 def read_pool(query_dir: Path) -> QueryPool:
-    """Read a query directory's ``queries.parquet``.
+    """Read a query directory's ``queries.parquet`` (with read_queries).
 
     Raises:
-        SimViewError: when the table is missing or has no rows.
+        SimViewError: when the table is missing, unreadable or has no rows.
     """
-    t = query_dir / "queries.parquet"
-    if not t.is_file():
+    if not (query_dir / "queries.parquet").is_file():
         raise SimViewError(f"{query_dir}: no queries.parquet; run `simview queries` for this home")
-    tab = _read_query_table(t)
-    if not tab.get("instance_id"):
-        raise SimViewError(f"{t}: the query table is empty; this home has no queries to evaluate")
-    crop = np.asarray([str((query_dir / c).resolve()) for c in tab["crop"]], object)
-    n = len(crop)
-    qid = np.asarray(tab.get("query_id", list(range(n))), np.int64)
+    table = read_queries(
+        query_dir,
+        columns=("instance_id", "crop"),
+        optional=("query_id", "category", "pos_x", "pos_z"),
+    )
+    n = len(table)
+    if n == 0:
+        raise SimViewError(
+            f"{table.path}: the query table is empty; this home has no queries to evaluate"
+        )
+    present = set(table.column_names)
+
+    def column(name: str, default: Any) -> list[Any]:
+        return table.values(name) if name in present else [default] * n
+
     return QueryPool(
         query_dir=query_dir,
-        query_id=qid,
-        instance_id=np.asarray(tab["instance_id"], np.int64),
-        category=np.asarray(tab.get("category", ["unknown"] * n), object),
-        crop=crop,
+        query_id=np.asarray(
+            table.values("query_id") if "query_id" in present else range(n), np.int64
+        ),
+        instance_id=np.asarray(table.values("instance_id"), np.int64),
+        category=np.asarray(column("category", "unknown"), object),
+        crop=np.asarray([str(p.resolve()) for p in table.files("crop")], object),
         cam_xz=np.stack(
             [
-                np.asarray(tab.get("pos_x", [np.nan] * n), float),
-                np.asarray(tab.get("pos_z", [np.nan] * n), float),
+                np.asarray(column("pos_x", np.nan), float),
+                np.asarray(column("pos_z", np.nan), float),
             ],
             axis=1,
         ),
     )
-
-
-def _read_query_table(path: Path) -> dict[str, list[Any]]:
-    """Every column of a ``queries.parquet`` (the evaluation's only reader of that table)."""
-    return pq.read_table(path).to_pydict()
 
 
 def trial_draws(pool: QueryPool, cfg: EvalConfig) -> list[np.ndarray]:

@@ -11,7 +11,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from simview.errors import SimViewError
 from simview.eval import figures as F
@@ -21,11 +20,11 @@ from simview.eval.homes import HomeSource
 from simview.eval.plan import MethodPlan, NavMethodPlan
 from simview.eval.pool import QueryPool
 from simview.eval.scoring import ModelRun, PoolRanking
-from simview.memory.goal import navigation_goal
-from simview.memory.query import goal_context
 from simview.memory.store import Memory
 from simview.nav.figures import navigation_section
+from simview.nav.goal import goal_context
 from simview.observe.freespace import FreeSpace
+from simview.observe.table import read_observations
 
 log = logging.getLogger(__name__)
 
@@ -202,7 +201,7 @@ def _map_figure(
     if ctx is not None:
 
         def goal_fn(iid: int) -> tuple[float, float] | None:
-            g = navigation_goal(ctx.scene, ctx.free_space, iid, ctx.renderer)
+            g = ctx.goal(iid)
             return None if g is None else (g[0], g[2])
     else:
         note = f"Navigation goals not drawn: {why}."
@@ -272,10 +271,11 @@ def _exploration_points(obs_dir: Path) -> np.ndarray:
 
     The figures' only read of ``observations.parquet``.
     """
-    tab = pq.read_table(
-        obs_dir / "observations.parquet", columns=["point_id", "pos_x", "pos_z"]
-    ).to_pydict()
+    tab = read_observations(obs_dir, columns=["point_id", "pos_x", "pos_z"])
+    xz = np.stack(
+        [np.asarray(tab.values("pos_x"), float), np.asarray(tab.values("pos_z"), float)], 1
+    )
     return np.unique(
-        np.stack([np.asarray(tab["pos_x"], float), np.asarray(tab["pos_z"], float)], 1).round(3),
+        xz.round(3),
         axis=0,
     )

@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from simview.errors import SimViewError
 from simview.eval.ari import split_views
@@ -56,7 +55,7 @@ from simview.nav.navigate import NavConfig, run_navigation
 from simview.observe.explore import ExploreConfig
 from simview.observe.explore import explore as run_explore
 from simview.observe.queries import QueryConfig, make_queries
-from simview.observe.table import write_table
+from simview.observe.table import read_observations, write_table
 from simview.scene.hm3d_io import load_scene
 from simview.train.config import FinetuneConfig
 from simview.train.fit import finetune as run_finetune
@@ -248,8 +247,17 @@ def queries(home: HomeSource, cache: StageCache, cfg: QuerySettings, obs_dir: Pa
 
 
 def _observation_table(obs_dir: Path) -> pa.Table:
-    """The whole ``observations.parquet`` (the split stage's only read of that table)."""
-    return pq.read_table(obs_dir / "observations.parquet")
+    """The whole ``observations.parquet``, read through the table's owner (observe.table)."""
+    return read_observations(obs_dir).table
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    """Hard-link ``src`` at ``dst`` (no extra space), or copy it where links are not possible."""
+    try:
+        dst.unlink(missing_ok=True)
+        dst.hardlink_to(src)
+    except OSError:
+        shutil.copyfile(src, dst)
 
 
 def observation_halves(obs_dir: Path, seed: int) -> dict[str, np.ndarray]:
@@ -270,7 +278,12 @@ def split(home: HomeSource, cache: StageCache, seed: int, obs_dir: Path) -> Path
         s = split_views(np.asarray(tab.column("instance_id").to_numpy()), seed)
         out.mkdir(parents=True, exist_ok=True)
         sub = tab.take(pa.array(s.train))
-        crops = [str((obs_dir / c).resolve()) for c in sub.column("crop").to_pylist()]
+        # the half's crops live inside its own directory (hard links where the file system
+        # allows), so that its table names only paths inside it, like every observation table
+        crops = [str(rel) for rel in sub.column("crop").to_pylist()]
+        for rel in crops:
+            (out / rel).parent.mkdir(parents=True, exist_ok=True)
+            _link_or_copy(obs_dir / rel, out / rel)
         i = sub.column_names.index("crop")
         sub = sub.set_column(i, "crop", pa.array(crops, pa.string()))
         write_table(sub, out / "observations.parquet")
@@ -280,7 +293,7 @@ def split(home: HomeSource, cache: StageCache, seed: int, obs_dir: Path) -> Path
         doc = {"split_of": str(obs_dir), "seed": seed, "half": "train", "crops": sub.num_rows}
         atomic_write(out / "summary.json", json.dumps(doc, indent=1) + "\n")
 
-    key = {"obs": _dir_fp(obs_dir, ["observations.parquet"]), "seed": seed}
+    key = {"obs": _dir_fp(obs_dir, ["observations.parquet"]), "seed": seed, "crops": "inside"}
     stamp = work_dir / f"split-{seed}.stamp.json"
     cache.run(home, "split", key, stamp, [out / "observations.parquet"], run)
     return out

@@ -3,7 +3,6 @@ import pytest
 from simview.errors import SimViewError
 from simview.eval.config import KEYPOINT_LABEL, EvalConfig
 from simview.eval.plan import (
-    SIMVIEW_PREFIX,
     checkpoint_of,
     checkpoint_spec,
     plan_methods,
@@ -12,12 +11,10 @@ from simview.eval.plan import (
 )
 
 
-def test_checkpoint_specs_agree_with_the_registry(tmp_path):
-    from simview.models.registry import SIMVIEW_PREFIX as REGISTRY_PREFIX
-
-    assert SIMVIEW_PREFIX == REGISTRY_PREFIX
+def test_checkpoint_specs_round_trip(tmp_path):
     ckpt = tmp_path / "simview.pt"
-    assert checkpoint_of(checkpoint_spec(ckpt)) == ckpt
+    assert checkpoint_spec(ckpt) == f"simview:{ckpt.resolve()}"
+    assert checkpoint_of(checkpoint_spec(ckpt)) == ckpt.resolve()
     assert checkpoint_of("effnet-lite0") is None
 
 
