@@ -25,20 +25,66 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from simview.errors import SimViewError
 from simview.verify.keypoints import ImageLike, KeypointMatcher, Matcher
 
-if TYPE_CHECKING:  # annotations only: importing the memory package would load its stages
-    from simview.memory.store import Memory
-
 log = logging.getLogger(__name__)
+
+
+class InstanceInfo(Protocol):
+    """What verification reads of a stored instance (a memory's ``InstanceRecord``)."""
+
+    @property
+    def category(self) -> str:
+        """Category name."""
+
+    @property
+    def centroid(self) -> tuple[float, float, float] | None:
+        """(x, y, z) in metres, None when unknown."""
+
+
+class Memory(Protocol):
+    """What verification reads of a memory; :class:`simview.memory.Memory` is one.
+
+    Verification sits below the memory stage (the memory calls it), so it names the memory's
+    columns it uses instead of importing the memory: (N,) ``crop`` paths, ``obs_id`` and
+    ``vectors`` rows, the instance segments (``segment_ids``, ``segment_starts``, rows of one
+    instance are contiguous) and the ``instances`` table.
+    """
+
+    @property
+    def vectors(self) -> np.ndarray:
+        """(N, d) L2-normalised rows."""
+
+    @property
+    def obs_id(self) -> np.ndarray:
+        """(N,) int64 observation ids."""
+
+    @property
+    def crop(self) -> np.ndarray:
+        """(N,) absolute crop paths."""
+
+    @property
+    def segment_ids(self) -> np.ndarray:
+        """(K,) instance id of each segment."""
+
+    @property
+    def segment_starts(self) -> np.ndarray:
+        """(K,) first row of each segment."""
+
+    @property
+    def instances(self) -> Mapping[int, InstanceInfo]:
+        """Instance id to its record."""
+
+    def __len__(self) -> int:
+        """Number of rows N."""
 
 MODES = ("combined", "inliers")
 
