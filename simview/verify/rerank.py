@@ -86,6 +86,7 @@ class Memory(Protocol):
     def __len__(self) -> int:
         """Number of rows N."""
 
+
 MODES = ("combined", "inliers")
 
 
