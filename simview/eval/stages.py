@@ -55,7 +55,7 @@ from simview.nav.navigate import NavConfig, run_navigation
 from simview.observe.explore import ExploreConfig
 from simview.observe.explore import explore as run_explore
 from simview.observe.queries import QueryConfig, make_queries
-from simview.observe.table import read_observations, write_table
+from simview.observe.table import OBS_SCHEMA, read_observations, write_table
 from simview.scene.hm3d_io import load_scene
 from simview.train.config import FinetuneConfig
 from simview.train.fit import finetune as run_finetune
@@ -247,8 +247,11 @@ def queries(home: HomeSource, cache: StageCache, cfg: QuerySettings, obs_dir: Pa
 
 
 def _observation_table(obs_dir: Path) -> pa.Table:
-    """The whole ``observations.parquet``, read through the table's owner (observe.table)."""
-    return read_observations(obs_dir).table
+    """Every column of ``observations.parquet``, read through the table's owner (observe.table)."""
+    extra = [c for c in OBS_SCHEMA.names if c not in ("obs_id", "instance_id", "crop")]
+    return read_observations(
+        obs_dir, columns=("obs_id", "instance_id", "crop"), optional=extra
+    ).table
 
 
 def _link_or_copy(src: Path, dst: Path) -> None:

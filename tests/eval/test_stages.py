@@ -50,6 +50,9 @@ def test_split_writes_the_train_half_of_each_instance(tmp_path):
         obs / "observations.parquet",
     )  # fmt: skip
     (obs / "instances.json").write_text("{}")
+    (obs / "crops").mkdir()
+    for k in range(n):
+        (obs / "crops" / f"{k}.png").write_bytes(bytes([k]))
     halves = observation_halves(obs, seed=0)
     train, test = set(halves["train"].tolist()), set(halves["test"].tolist())
     assert not train & test and train | test == set(range(10, 10 + n))
@@ -57,7 +60,10 @@ def test_split_writes_the_train_half_of_each_instance(tmp_path):
     d = split(HOME, cache, 0, obs)
     tab = pq.read_table(d / "observations.parquet").to_pydict()
     assert set(tab["obs_id"]) == train
-    assert all(Path(c).is_absolute() and c.startswith(str(obs.resolve())) for c in tab["crop"])
+    # the half's crops are inside its own directory, with the same bytes as the originals
+    assert all(not Path(c).is_absolute() and c.startswith("crops/") for c in tab["crop"])
+    for c in tab["crop"]:
+        assert (d / c).read_bytes() == (obs / c).read_bytes()
     assert (d / "instances.json").is_file()
     # each instance's views are split in halves; a single view goes to train
     assert [tab["instance_id"].count(i) for i in (1, 2, 3)] == [3, 2, 1]
