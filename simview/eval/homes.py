@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from simview.errors import SimViewError
+from simview.io import prepare_out_dir
 
 __all__ = ["HomeSource", "check_out_dir", "resolve_homes"]
 
@@ -111,18 +111,4 @@ def check_out_dir(out_dir: Path, overwrite: bool) -> Path:
     ``out_dir/work`` are reused.
     """
     out = Path(out_dir).expanduser().resolve()
-    if out.exists() and not out.is_dir():
-        raise SimViewError(f"--out {out} exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise SimViewError(
-            f"report directory {out} already exists; pass --overwrite to replace the report "
-            "(cached stages under work/ are reused) or choose another --out"
-        )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".probe-{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as e:
-        raise SimViewError(f"cannot write to report directory {out}: {e.strerror}") from None
-    return out
+    return prepare_out_dir(out, overwrite=overwrite, what="report directory")
