@@ -166,3 +166,26 @@ def test_no_issue_numbers_in_code_or_help() -> None:
         if pat.search(line)
     ]
     assert not hits, f"issue numbers in code, tests or help text: {hits}"
+
+
+#: The modules allowed to read or write parquet: each format has one owner.
+PARQUET_OWNERS = {
+    "simview/observe/table.py": "observations.parquet, queries.parquet",
+    "simview/memory/files.py": "a memory directory's observations.parquet and instances.parquet",
+}
+
+
+def test_each_table_format_has_one_owner() -> None:
+    users = {
+        str(p.relative_to(ROOT.parent))
+        for p in ROOT.rglob("*.py")
+        if "parquet" in p.read_text(encoding="utf-8")
+        and any(
+            isinstance(n, ast.Import | ast.ImportFrom)
+            and any("parquet" in (a.name or "") for a in n.names)
+            or isinstance(n, ast.ImportFrom)
+            and "parquet" in (n.module or "")
+            for n in ast.walk(ast.parse(p.read_text(encoding="utf-8")))
+        )
+    }
+    assert users == set(PARQUET_OWNERS), f"parquet read/written outside its owners: {users}"
