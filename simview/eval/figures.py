@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from simview.images import open_rgb
 from simview.io import atomic_path
 
 __all__ = [
@@ -61,8 +62,7 @@ def _load_rgb(path: str | Path | None, size: int = 128) -> np.ndarray:
 
     if path is None or not Path(path).is_file():
         return np.full((size, size, 3), 128, np.uint8)
-    with Image.open(path) as f:
-        im = f.convert("RGB")
+    im = Image.fromarray(open_rgb(Path(path), what="figure image"))
     im.thumbnail((size, size))
     canvas = Image.new("RGB", (size, size))
     canvas.paste(im, ((size - im.width) // 2, (size - im.height) // 2))

@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from PIL import Image, UnidentifiedImageError
+from PIL import Image
 
 from simview.errors import SimViewError
+from simview.images import open_rgb
 
 #: ImageNet statistics (torchvision, timm).
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -102,15 +103,8 @@ def load_image(image: ImageLike) -> Image.Image:
         if arr.shape[0] == 0 or arr.shape[1] == 0:
             raise SimViewError(f"empty image array of shape {arr.shape}")
         return Image.fromarray(np.ascontiguousarray(arr)).convert("RGB")
-    path = Path(image)
-    try:
-        with Image.open(path) as im:
-            im.load()
-            return im.convert("RGB")
-    except FileNotFoundError:
-        raise SimViewError(f"image not found: {path}") from None
-    except (UnidentifiedImageError, OSError, ValueError) as e:
-        raise SimViewError(f"cannot read image {path}: {e} (is it a PNG/JPEG?)") from None
+    # the one image opener: size limits before decoding, 16-bit scaled, EXIF orientation
+    return Image.fromarray(open_rgb(Path(image)))
 
 
 def resize_crop(img: Image.Image, pp: Preprocess) -> np.ndarray:

@@ -7,7 +7,6 @@ triangle of a semantic mesh its instance colour.
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 import struct
@@ -19,6 +18,7 @@ import numpy as np
 from PIL import Image
 
 from simview.errors import SimViewError
+from simview.images import open_rgb
 from simview.scene.types import Material
 
 log = logging.getLogger(__name__)
@@ -156,8 +156,7 @@ def _parts_native(data: bytes) -> list[_Part]:
             if "bufferView" not in img:
                 raise _Unsupported("image outside the binary chunk")
             buf, _ = view_bytes(img["bufferView"])
-            with Image.open(io.BytesIO(buf)) as im:
-                image_cache[i] = np.asarray(im.convert("RGB"), np.uint8)
+            image_cache[i] = open_rgb(buf, what="glb texture", exif_transpose=False)
         return image_cache[i]
 
     parts: list[_Part] = []

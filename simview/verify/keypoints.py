@@ -38,9 +38,9 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
 
 from simview.errors import SimViewError
+from simview.images import open_rgb
 from simview.io import atomic_path
 from simview.verify._deps import lightglue_weights_dir, require_cv2, require_lightglue
 
@@ -215,14 +215,7 @@ def load_rgb(image: ImageLike) -> np.ndarray:
     if isinstance(image, np.ndarray):
         a = image
     else:
-        p = Path(image)
-        if not p.is_file():
-            raise SimViewError(f"image {p} does not exist")
-        try:
-            with Image.open(p) as im:
-                a = np.asarray(im.convert("RGB"))
-        except (UnidentifiedImageError, OSError) as e:
-            raise SimViewError(f"{p} is not a readable image ({e})") from None
+        a = open_rgb(Path(image))
     if a.ndim == 2:
         a = np.repeat(a[..., None], 3, axis=2)
     if a.ndim != 3 or a.shape[2] < 3 or a.dtype != np.uint8:

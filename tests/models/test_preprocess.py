@@ -85,7 +85,7 @@ def test_bad_inputs(tmp_path):
         load_image(tmp_path / "missing.png")
     bad = tmp_path / "bad.png"
     bad.write_text("not an image")
-    with pytest.raises(SimViewError, match="cannot read image"):
+    with pytest.raises(SimViewError, match="not a readable image"):
         load_image(bad)
     with pytest.raises(SimViewError, match="uint8"):
         load_image(np.zeros((4, 4, 3), np.float32))
@@ -100,3 +100,27 @@ def test_dict_round_trip():
     d = pp.to_dict()
     assert d == {"resize": 256, "crop": 224, "mean": list(CLIP_MEAN), "std": list(CLIP_STD)}
     assert Preprocess.from_dict(d) == pp
+
+
+def test_images_are_opened_by_the_one_opener(tmp_path):
+    # a PNG header claiming 30000 x 30000 is refused before any pixel is decoded
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (
+            struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+        )
+
+    bomb = tmp_path / "bomb.png"
+    ihdr = struct.pack(">IIBBBBB", 30000, 30000, 8, 2, 0, 0, 0)
+    head = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
+    bomb.write_bytes(head + chunk(b"IDAT", zlib.compress(bytes(4))) + chunk(b"IEND", b""))
+    with pytest.raises(SimViewError, match="limit|too large|pixels"):
+        load_image(bomb)
+    # a 16-bit grey PNG is scaled, not clipped to white
+    from PIL import Image
+
+    sixteen = tmp_path / "sixteen.png"
+    Image.fromarray(np.full((8, 8), 32768, np.uint16)).save(sixteen)
+    assert np.asarray(load_image(sixteen)).max() == 128
