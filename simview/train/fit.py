@@ -124,6 +124,38 @@ def _config_diff(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
 # --------------------------------------------------------------------------- the loop
 
 
+#: Entries a training checkpoint must hold to be resumed.
+CHECKPOINT_KEYS = ("format", "epoch", "model", "optimizer", "scheduler", "rng", "config")
+
+
+def _read_checkpoint(path: Path) -> dict[str, Any]:
+    """Load a run's ``checkpoint.pt`` for ``--resume`` and check its format and entries.
+
+    Raises:
+        SimViewError: unreadable or truncated file, another format, missing entries.
+    """
+    try:
+        state = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as e:  # noqa: BLE001 - torch raises many types for a bad file
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise SimViewError(
+            f"cannot resume: {path} is not a readable checkpoint ({first})"
+        ) from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        got = state.get("format") if isinstance(state, dict) else type(state).__name__
+        raise SimViewError(
+            f"cannot resume: {path} has format {got!r}, not {CHECKPOINT_FORMAT!r}; "
+            "choose a new --out"
+        )
+    missing = [k for k in CHECKPOINT_KEYS if k not in state]
+    epoch = state.get("epoch")
+    if missing or not isinstance(epoch, int) or not isinstance(state.get("config"), dict):
+        raise SimViewError(
+            f"cannot resume: {path} is incomplete (missing {', '.join(missing) or 'a valid epoch'})"
+        )
+    return state
+
+
 def finetune(
     obs_dir: Path | str,
     cfg: FinetuneConfig,
@@ -163,7 +195,7 @@ def finetune(
                 f"{run_dir} already holds a fine-tuning checkpoint; pass --resume to continue "
                 "it or choose a new --out"
             )
-        state = torch.load(ckpt_path, weights_only=True, map_location="cpu")
+        state = _read_checkpoint(ckpt_path)
         diff = _config_diff(state["config"], cfg.to_dict())
         if diff:
             raise SimViewError(
@@ -204,10 +236,17 @@ def finetune(
     sched = torch.optim.lr_scheduler.LambdaLR(opt, _cosine(cfg.epochs))
     start = 0
     if state is not None:
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        sched.load_state_dict(state["scheduler"])
-        _set_rng_state(g, state["rng"])
+        try:
+            model.load_state_dict(state["model"])
+            opt.load_state_dict(state["optimizer"])
+            sched.load_state_dict(state["scheduler"])
+            _set_rng_state(g, state["rng"])
+        except (RuntimeError, ValueError, KeyError, TypeError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise SimViewError(
+                f"cannot resume {ckpt_path}: it does not fit this model ({first}); "
+                "choose a new --out"
+            ) from None
         start = int(state["epoch"])
         log.info("resuming %s after epoch %d", run_dir, start)
         kept = []

@@ -166,3 +166,34 @@ def test_unknown_freeze_point_lists_each_valid_point_once(obs_dir, tmp_path):
     listed = str(e.value).split("choose one of ")[1].split(", ")
     assert listed == list(enc.freeze_points)
     assert "blocks5.2" in listed and listed.count("none") == 1
+
+
+@pytest.mark.parametrize(
+    "damage",
+    ["truncated", "not-torch", "other-format", "missing-entries", "wrong-model"],
+)
+def test_resume_refuses_a_bad_checkpoint_with_one_line(encoder_cls, obs_dir, tmp_path, damage):
+    cfg = _cfg(epochs=2)
+
+    def kill(epoch):
+        raise KeyboardInterrupt
+
+    run = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        finetune(obs_dir, cfg, run, encoder=encoder_cls(), on_epoch_end=kill)
+    ckpt = run / "checkpoint.pt"
+    state = torch.load(ckpt, weights_only=True)
+    if damage == "truncated":
+        ckpt.write_bytes(ckpt.read_bytes()[: ckpt.stat().st_size // 2])
+    elif damage == "not-torch":
+        ckpt.write_text("hello")
+    elif damage == "other-format":
+        torch.save({**state, "format": "someone-else/3"}, ckpt)
+    elif damage == "missing-entries":
+        torch.save({k: v for k, v in state.items() if k != "optimizer"}, ckpt)
+    else:
+        model = {k: torch.zeros(1) for k in state["model"]}
+        torch.save({**state, "model": model}, ckpt)
+    with pytest.raises(SimViewError, match="cannot resume") as e:
+        finetune(obs_dir, cfg, run, encoder=encoder_cls(), resume=True)
+    assert "\n" not in str(e.value)
