@@ -263,7 +263,13 @@ class OutputLock:
             _HELD[self.path] += 1
             self.held = True
             return self
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise SimViewError(
+                f"cannot create the directory of {self.what} {self.target}: {e.strerror}; "
+                "choose a writable --out"
+            ) from None
         for _ in range(3):
             try:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
@@ -455,23 +461,27 @@ class StagedDir:
         self.done = False
 
     def open(self) -> StagedDir:
-        """Lock, clean, check and create the temporary directory; returns ``self``."""
+        """Check, lock, clean and create the temporary directory; returns ``self``."""
+        self._check()
         self.lock.acquire()
         try:
             recover_swap(self.out, self.marker)
             remove_stale_temps(self.out)
-            check_output(
-                self.out,
-                overwrite=self.overwrite,
-                marker=self.marker,
-                owned=self.owned,
-                what=self.what,
-            )
+            self._check()
             self.tmp.mkdir()
         except BaseException:
             self.lock.release()
             raise
         return self
+
+    def _check(self) -> None:
+        check_output(
+            self.out,
+            overwrite=self.overwrite,
+            marker=self.marker,
+            owned=self.owned,
+            what=self.what,
+        )
 
     def commit(self) -> Path:
         """Swap the complete temporary directory in; returns the output path."""

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from simview.cli.common import parse_size
-from simview.io import prepare_out_dir
+from simview.io import check_output
 
 # Stage modules are imported inside the commands so that `simview --help` stays fast.
 if TYPE_CHECKING:
@@ -146,7 +146,7 @@ def _fs_and_crops(args: argparse.Namespace) -> tuple[FreeSpaceConfig, CropConfig
 
 def _explore(args: argparse.Namespace) -> int:
     from simview.observe.explore import ExploreConfig, explore
-    from simview.observe.table import RUN_FILES
+    from simview.observe.table import OBS_TABLE, RUN_ENTRIES
 
     fs_cfg, crop_cfg = _fs_and_crops(args)
     cfg = ExploreConfig(
@@ -163,15 +163,15 @@ def _explore(args: argparse.Namespace) -> int:
         free_space=fs_cfg,
         crops=crop_cfg,
     )
-    # Fail fast, before loading the scene.
-    prepare_out_dir(args.out, overwrite=args.overwrite, owned=RUN_FILES)
+    # Fail fast, before loading the scene (nothing is created: the run is staged beside --out).
+    check_output(args.out, overwrite=args.overwrite, marker=OBS_TABLE, owned=RUN_ENTRIES)
     scene, scene_dir = load_scene_spec(args.scene)
     res = explore(
         scene,
         args.out,
         cfg,
         scene_dir=scene_dir,
-        overwrite=True,
+        overwrite=args.overwrite,
         progress=not args.no_progress,
     )
     print(res.line())
@@ -184,7 +184,7 @@ def _queries(args: argparse.Namespace) -> int:
 
         return run_iin(args)
     from simview.observe.queries import QueryConfig, make_queries
-    from simview.observe.table import RUN_FILES
+    from simview.observe.table import QUERY_TABLE, RUN_ENTRIES
 
     fs_cfg, crop_cfg = _fs_and_crops(args)
     cfg = QueryConfig(
@@ -197,7 +197,7 @@ def _queries(args: argparse.Namespace) -> int:
         free_space=fs_cfg,
         crops=crop_cfg,
     )
-    prepare_out_dir(args.out, overwrite=args.overwrite, owned=RUN_FILES)
+    check_output(args.out, overwrite=args.overwrite, marker=QUERY_TABLE, owned=RUN_ENTRIES)
     scene, scene_dir = load_scene_spec(args.scene)
     s = make_queries(
         scene,
@@ -205,7 +205,7 @@ def _queries(args: argparse.Namespace) -> int:
         cfg,
         scene_dir=scene_dir,
         obs_dir=args.obs,
-        overwrite=True,
+        overwrite=args.overwrite,
         progress=not args.no_progress,
     )
     short = s["shortfall"]

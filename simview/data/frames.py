@@ -448,71 +448,79 @@ def observe_frames(
     renderer = Renderer(scene) if mdir is None else None
     cats = {i: ins.category for i, ins in scene.instances.items()}
     writer = ObservationWriter(out_dir, overwrite=overwrite, compress_level=cfg.compress_level)
-    sources: list[dict[str, object]] = []
-    dropped_depth = 0
-    unknown_ids: set[int] = set()
-    for fr in frames:
-        rgb = _load_rgb(fr.rgb, k, fr.record)
-        if mdir is not None:
-            ids = _load_u16(_match_file(mdir, fr.rgb.stem, "mask"), k, "mask").astype(np.int32)
-            unknown_ids.update(int(i) for i in np.unique(ids) if i > 0 and int(i) not in cats)
-        else:
-            assert renderer is not None
-            ids, cast_depth = cast_ids(renderer, k, fr.matrix)
-            if use_depth:
-                raw = _load_u16(_match_file(depth_dir, fr.rgb.stem, "depth"), k, "depth")
-                sensor = raw / cfg.depth_scale
-                bad = (raw > 0) & (ids > 0) & (np.abs(cast_depth - sensor) > cfg.depth_tolerance)
-                dropped_depth += int(bad.sum())
-                ids = np.where(bad, 0, ids)
-        q = matrix_to_quat(fr.matrix[:3, :3])
-        pos = fr.matrix[:3, 3]
-        for det in detect(ids, cats, cfg.crops):
-            rel = writer.write_crop(
-                f"{fr.index:06d}_{det.instance_id}", crop_square(rgb, det.square)
-            )
-            sources.append({"obs_id": len(writer.records), "rgb": str(fr.rgb.relative_to(root))})
-            writer.add(
-                ObservationRecord(
-                    instance_id=det.instance_id,
-                    category=det.category,
-                    frame_id=fr.index,
-                    point_id=-1,
-                    position=(float(pos[0]), float(pos[1]), float(pos[2])),
-                    rotation=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
-                    hfov=k.hfov_deg,
-                    width=k.width,
-                    height=k.height,
-                    bbox=det.bbox,
-                    mask_area=det.mask_area,
-                    truncated=det.truncated,
-                    crop=rel,
+    try:
+        sources: list[dict[str, object]] = []
+        dropped_depth = 0
+        unknown_ids: set[int] = set()
+        for fr in frames:
+            rgb = _load_rgb(fr.rgb, k, fr.record)
+            if mdir is not None:
+                ids = _load_u16(_match_file(mdir, fr.rgb.stem, "mask"), k, "mask").astype(np.int32)
+                unknown_ids.update(int(i) for i in np.unique(ids) if i > 0 and int(i) not in cats)
+            else:
+                assert renderer is not None
+                ids, cast_depth = cast_ids(renderer, k, fr.matrix)
+                if use_depth:
+                    raw = _load_u16(_match_file(depth_dir, fr.rgb.stem, "depth"), k, "depth")
+                    sensor = raw / cfg.depth_scale
+                    bad = (
+                        (raw > 0) & (ids > 0) & (np.abs(cast_depth - sensor) > cfg.depth_tolerance)
+                    )
+                    dropped_depth += int(bad.sum())
+                    ids = np.where(bad, 0, ids)
+            q = matrix_to_quat(fr.matrix[:3, :3])
+            pos = fr.matrix[:3, 3]
+            for det in detect(ids, cats, cfg.crops):
+                rel = writer.write_crop(
+                    f"{fr.index:06d}_{det.instance_id}", crop_square(rgb, det.square)
                 )
+                sources.append(
+                    {"obs_id": len(writer.records), "rgb": str(fr.rgb.relative_to(root))}
+                )
+                writer.add(
+                    ObservationRecord(
+                        instance_id=det.instance_id,
+                        category=det.category,
+                        frame_id=fr.index,
+                        point_id=-1,
+                        position=(float(pos[0]), float(pos[1]), float(pos[2])),
+                        rotation=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+                        hfov=k.hfov_deg,
+                        width=k.width,
+                        height=k.height,
+                        bbox=det.bbox,
+                        mask_area=det.mask_area,
+                        truncated=det.truncated,
+                        crop=rel,
+                    )
+                )
+        if unknown_ids:
+            log.warning(
+                "mask ids not in %s.semantic.txt were skipped: %s", scene.name, sorted(unknown_ids)
             )
-    if unknown_ids:
-        log.warning(
-            "mask ids not in %s.semantic.txt were skipped: %s", scene.name, sorted(unknown_ids)
-        )
-    secs = time.perf_counter() - t0
-    summary: dict[str, object] = {
-        "source": "frames",
-        "frames_dir": str(root.resolve()),
-        "scene": scene.name,
-        "scene_dir": str(Path(scene_dir).resolve()),
-        "masks": "given" if mdir is not None else "ray-cast",
-        "frames": len(frames),
-        "crops": len(writer.records),
-        "instances_seen": len({r.instance_id for r in writer.records}),
-        "crops_per_category": dict(sorted(Counter(r.category for r in writer.records).items())),
-        "depth_checked": use_depth,
-        "pixels_dropped_by_depth": dropped_depth,
-        "unknown_mask_ids": sorted(unknown_ids),
-        "seconds": round(secs, 3),
-        "frames_per_s": round(len(frames) / secs, 3) if secs > 0 else None,
-        "config": asdict(cfg),
-    }
-    write_json(writer.dir / "sources.json", sources)
-    writer.finish(instances=instances_json(scene, scene_dir), summary=summary)
+        secs = time.perf_counter() - t0
+        summary: dict[str, object] = {
+            "source": "frames",
+            "frames_dir": str(root.resolve()),
+            "scene": scene.name,
+            "scene_dir": str(Path(scene_dir).resolve()),
+            "masks": "given" if mdir is not None else "ray-cast",
+            "frames": len(frames),
+            "crops": len(writer.records),
+            "instances_seen": len({r.instance_id for r in writer.records}),
+            "crops_per_category": dict(sorted(Counter(r.category for r in writer.records).items())),
+            "depth_checked": use_depth,
+            "pixels_dropped_by_depth": dropped_depth,
+            "unknown_mask_ids": sorted(unknown_ids),
+            "seconds": round(secs, 3),
+            "frames_per_s": round(len(frames) / secs, 3) if secs > 0 else None,
+            "config": asdict(cfg),
+        }
+        write_json(writer.dir / "sources.json", sources)
+        writer.finish(instances=instances_json(scene, scene_dir), summary=summary)
+    except BaseException:
+        writer.abort()
+        raise
     return writer.dir
 
 

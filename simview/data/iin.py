@@ -322,93 +322,100 @@ def queries_from_iin(
     writer = ObservationWriter(
         out_dir, queries=True, overwrite=overwrite, compress_level=cfg.compress_level
     )
-    out = writer.dir
-    renderer = Renderer(scene)
-    cats = {i: ins.category for i, ins in scene.instances.items()}
-    crops = CropConfig(skip_categories=(), min_area=cfg.min_area, min_side=1)
-    skipped: list[dict[str, object]] = []
-    mismatched: list[dict[str, object]] = []
-    sources: list[dict[str, object]] = []
-    alone: dict[int, Renderer] = {}
-    frame_id = -1
-    for g in goals:
-        ours = scene.instances[g.object_id].category
-        if ours != g.category:
-            mismatched.append({"key": g.key, "file": g.raw_category, "scene": ours})
-            log.warning(
-                "%s: goal %s is %r in the file but %r in the scene",
-                episodes_path,
-                g.key,
-                g.raw_category,
-                ours,
-            )
-        for gi, ig in enumerate(g.image_goals):
-            frame_id += 1
-            cam = Camera(ig.width, ig.height, ig.hfov)
-            pose = Pose(ig.position, ig.rotation)
-            frame = renderer.render(cam, pose)
-            dets = detect(frame.instance, cats, crops, only=g.object_id)
-            if not dets:
-                visible = int((frame.instance == g.object_id).sum())
-                skipped.append({"key": g.key, "image_goal": gi, "visible_px": visible})
-                continue
-            d = dets[0]
-            if g.object_id not in alone:
-                alone[g.object_id] = Renderer(subscene(scene, g.object_id), shading=False)
-            n_alone = int((alone[g.object_id].render_ids(cam, pose) == g.object_id).sum())
-            qid = len(writer.records)
-            name = f"{qid:06d}_{g.object_id}"
-            img_rel = writer.write_crop(name, frame.rgb, folder="images")
-            crop_rel = writer.write_crop(name, crop_square(frame.rgb, d.square))
-            writer.add(
-                ObservationRecord(
-                    instance_id=g.object_id,
-                    category=ours,
-                    frame_id=frame_id,
-                    point_id=-1,
-                    position=ig.position,
-                    rotation=ig.rotation,
-                    hfov=ig.hfov,
-                    width=ig.width,
-                    height=ig.height,
-                    bbox=d.bbox,
-                    mask_area=d.mask_area,
-                    truncated=d.truncated,
-                    crop=crop_rel,
-                    visibility=d.mask_area / max(n_alone, d.mask_area),
-                    image=img_rel,
+    try:
+        out = writer.dir
+        renderer = Renderer(scene)
+        cats = {i: ins.category for i, ins in scene.instances.items()}
+        crops = CropConfig(skip_categories=(), min_area=cfg.min_area, min_side=1)
+        skipped: list[dict[str, object]] = []
+        mismatched: list[dict[str, object]] = []
+        sources: list[dict[str, object]] = []
+        alone: dict[int, Renderer] = {}
+        frame_id = -1
+        for g in goals:
+            ours = scene.instances[g.object_id].category
+            if ours != g.category:
+                mismatched.append({"key": g.key, "file": g.raw_category, "scene": ours})
+                log.warning(
+                    "%s: goal %s is %r in the file but %r in the scene",
+                    episodes_path,
+                    g.key,
+                    g.raw_category,
+                    ours,
                 )
+            for gi, ig in enumerate(g.image_goals):
+                frame_id += 1
+                cam = Camera(ig.width, ig.height, ig.hfov)
+                pose = Pose(ig.position, ig.rotation)
+                frame = renderer.render(cam, pose)
+                dets = detect(frame.instance, cats, crops, only=g.object_id)
+                if not dets:
+                    visible = int((frame.instance == g.object_id).sum())
+                    skipped.append({"key": g.key, "image_goal": gi, "visible_px": visible})
+                    continue
+                d = dets[0]
+                if g.object_id not in alone:
+                    alone[g.object_id] = Renderer(subscene(scene, g.object_id), shading=False)
+                n_alone = int((alone[g.object_id].render_ids(cam, pose) == g.object_id).sum())
+                qid = len(writer.records)
+                name = f"{qid:06d}_{g.object_id}"
+                img_rel = writer.write_crop(name, frame.rgb, folder="images")
+                crop_rel = writer.write_crop(name, crop_square(frame.rgb, d.square))
+                writer.add(
+                    ObservationRecord(
+                        instance_id=g.object_id,
+                        category=ours,
+                        frame_id=frame_id,
+                        point_id=-1,
+                        position=ig.position,
+                        rotation=ig.rotation,
+                        hfov=ig.hfov,
+                        width=ig.width,
+                        height=ig.height,
+                        bbox=d.bbox,
+                        mask_area=d.mask_area,
+                        truncated=d.truncated,
+                        crop=crop_rel,
+                        visibility=d.mask_area / max(n_alone, d.mask_area),
+                        image=img_rel,
+                    )
+                )
+                sources.append({"query_id": qid, "goal_key": g.key, "goal_image_id": gi})
+        if not writer.records:
+            raise SimViewError(
+                f"{episodes_path}: no goal object is visible in any of its goal images rendered in "
+                f"{scene.name!r}; is the scene's up axis right (real HM3D glbs need up='z')?"
             )
-            sources.append({"query_id": qid, "goal_key": g.key, "goal_image_id": gi})
-    if not writer.records:
-        raise SimViewError(
-            f"{episodes_path}: no goal object is visible in any of its goal images rendered in "
-            f"{scene.name!r}; is the scene's up axis right (real HM3D glbs need up='z')?"
-        )
-    n_images = sum(len(g.image_goals) for g in goals)
-    per_instance: dict[str, int] = {}
-    for r in writer.records:
-        per_instance[str(r.instance_id)] = per_instance.get(str(r.instance_id), 0) + 1
-    summary: dict[str, object] = {
-        "source": "instance_imagenav",
-        "episodes": str(episodes_path.resolve()),
-        "scene": scene.name,
-        "scene_dir": str(Path(scene_dir).resolve()),
-        "goals": len(goals),
-        "image_goals": n_images,
-        "queries": len(writer.records),
-        "queries_per_instance": per_instance,
-        "skipped_not_visible": skipped,
-        "category_mismatches": mismatched,
-        "seconds": round(time.perf_counter() - t0, 3),
-        "config": asdict(cfg),
-    }
-    write_json(out / "sources.json", sources)
-    writer.finish(instances=instances_json(scene, scene_dir), summary=summary)
+        n_images = sum(len(g.image_goals) for g in goals)
+        per_instance: dict[str, int] = {}
+        for r in writer.records:
+            per_instance[str(r.instance_id)] = per_instance.get(str(r.instance_id), 0) + 1
+        summary: dict[str, object] = {
+            "source": "instance_imagenav",
+            "episodes": str(episodes_path.resolve()),
+            "scene": scene.name,
+            "scene_dir": str(Path(scene_dir).resolve()),
+            "goals": len(goals),
+            "image_goals": n_images,
+            "queries": len(writer.records),
+            "queries_per_instance": per_instance,
+            "skipped_not_visible": skipped,
+            "category_mismatches": mismatched,
+            "seconds": round(time.perf_counter() - t0, 3),
+            "config": asdict(cfg),
+        }
+        write_json(out / "sources.json", sources)
+        writer.finish(instances=instances_json(scene, scene_dir), summary=summary)
+    except BaseException:
+        writer.abort()
+        raise
     log.info(
-        "%d InstanceImageNav queries from %d goal images -> %s", len(writer.records), n_images, out
+        "%d InstanceImageNav queries from %d goal images -> %s",
+        len(writer.records),
+        n_images,
+        writer.dir,
     )
-    return out
+    return writer.dir
 
 
 __all__ = [

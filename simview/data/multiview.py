@@ -199,77 +199,81 @@ def write_multiview(
     """
     t0 = time.perf_counter()
     writer = ObservationWriter(out_dir, overwrite=overwrite)
-    nan = float("nan")
-    sources: list[dict[str, object]] = []
-    for frame_id, im in enumerate(images):
-        # pixels as stored: an importer never rotates a dataset's images by their EXIF tag
-        rgb = open_rgb(im.path, what=f"{dataset} image", exif_transpose=False)
-        h, w = rgb.shape[:2]
-        box = (0, 0, w, h)
-        rel = writer.write_crop(
-            f"{frame_id:06d}_{ids[im.instance]}", crop_square(rgb, square_box(box))
-        )
-        sources.append(
-            {
-                "obs_id": len(writer.records),
-                "source": str(im.path.relative_to(src)),
-                "label": im.instance,
-                "view": im.view,
-            }
-        )
-        writer.add(
-            ObservationRecord(
-                instance_id=ids[im.instance],
-                category=im.category,
-                frame_id=frame_id,
-                point_id=-1,
-                position=(nan, nan, nan),
-                rotation=(nan, nan, nan, nan),
-                hfov=nan,
-                width=w,
-                height=h,
-                bbox=box,
-                mask_area=w * h,
-                truncated=False,
-                crop=rel,
+    try:
+        nan = float("nan")
+        sources: list[dict[str, object]] = []
+        for frame_id, im in enumerate(images):
+            # pixels as stored: an importer never rotates a dataset's images by their EXIF tag
+            rgb = open_rgb(im.path, what=f"{dataset} image", exif_transpose=False)
+            h, w = rgb.shape[:2]
+            box = (0, 0, w, h)
+            rel = writer.write_crop(
+                f"{frame_id:06d}_{ids[im.instance]}", crop_square(rgb, square_box(box))
             )
-        )
-    present = sorted({im.instance for im in images}, key=lambda s: ids[s])
-    cats = {im.instance: im.category for im in images}
-    doc: dict[str, object] = {
-        "scene": dataset,
-        "scene_dir": None,
-        "instances": [
-            {
-                "id": ids[s],
-                "category": cats[s],
-                "region": -1,
-                "name": s,
-                "centroid": None,
-                "bounds_min": None,
-                "bounds_max": None,
-            }
-            for s in present
-        ],
-    }
-    views = Counter(im.instance for im in images)
-    per_cat = Counter(im.category for im in images)
-    summary: dict[str, object] = {
-        "source": dataset,
-        "src": str(src.resolve()),
-        "frames": len(images),
-        "crops": len(images),
-        "instances_seen": len(present),
-        "crops_per_category": dict(sorted(per_cat.items())),
-        "views_per_instance": {
-            "min": min(views.values(), default=0),
-            "max": max(views.values(), default=0),
-        },
-        **(summary_extra or {}),
-        "seconds": round(time.perf_counter() - t0, 3),
-    }
-    write_json(writer.dir / "sources.json", sources)
-    writer.finish(instances=doc, summary=summary)
+            sources.append(
+                {
+                    "obs_id": len(writer.records),
+                    "source": str(im.path.relative_to(src)),
+                    "label": im.instance,
+                    "view": im.view,
+                }
+            )
+            writer.add(
+                ObservationRecord(
+                    instance_id=ids[im.instance],
+                    category=im.category,
+                    frame_id=frame_id,
+                    point_id=-1,
+                    position=(nan, nan, nan),
+                    rotation=(nan, nan, nan, nan),
+                    hfov=nan,
+                    width=w,
+                    height=h,
+                    bbox=box,
+                    mask_area=w * h,
+                    truncated=False,
+                    crop=rel,
+                )
+            )
+        present = sorted({im.instance for im in images}, key=lambda s: ids[s])
+        cats = {im.instance: im.category for im in images}
+        doc: dict[str, object] = {
+            "scene": dataset,
+            "scene_dir": None,
+            "instances": [
+                {
+                    "id": ids[s],
+                    "category": cats[s],
+                    "region": -1,
+                    "name": s,
+                    "centroid": None,
+                    "bounds_min": None,
+                    "bounds_max": None,
+                }
+                for s in present
+            ],
+        }
+        views = Counter(im.instance for im in images)
+        per_cat = Counter(im.category for im in images)
+        summary: dict[str, object] = {
+            "source": dataset,
+            "src": str(src.resolve()),
+            "frames": len(images),
+            "crops": len(images),
+            "instances_seen": len(present),
+            "crops_per_category": dict(sorted(per_cat.items())),
+            "views_per_instance": {
+                "min": min(views.values(), default=0),
+                "max": max(views.values(), default=0),
+            },
+            **(summary_extra or {}),
+            "seconds": round(time.perf_counter() - t0, 3),
+        }
+        write_json(writer.dir / "sources.json", sources)
+        writer.finish(instances=doc, summary=summary)
+    except BaseException:
+        writer.abort()
+        raise
     return writer.dir
 
 

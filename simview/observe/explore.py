@@ -281,67 +281,73 @@ def explore(
     cfg = cfg or ExploreConfig()
     t0 = time.perf_counter()
     writer = ObservationWriter(out_dir, overwrite=overwrite, compress_level=cfg.compress_level)
-    out = writer.dir
-    fs = free_space if free_space is not None else compute_free_space(scene, cfg.free_space)
-    t_fs = time.perf_counter() - t0
-    points = exploration_points(fs, cfg.spacing)
-    if len(points) == 0:
-        raise SimViewError(
-            f"no exploration point: the free region of {scene.name!r} ({fs.area_m2:.2f} m²) "
-            f"holds no point of a {cfg.spacing} m grid; use a smaller --spacing"
-        )
-    used = select_points(len(points), cfg.max_points, cfg.seed)
-    fs.save(out)
-    unused = np.setdiff1d(np.arange(len(points)), used)
-    fs.save_png(out / "free_space.png", points[used], extra_points=points[unused])
-    tasks = frame_tasks(points, used, fs.floor_y, cfg)
-    log.info("%d points, %d frames", len(used), len(tasks))
-    t1 = time.perf_counter()
-    bar = tqdm(total=len(tasks), unit="frame", desc="explore", disable=not progress, leave=False)
     try:
-        for recs in _run_frames(scene, tasks, cfg, out):
-            writer.extend(recs)
-            bar.update(1)
-    finally:
-        bar.close()
-    t_render = time.perf_counter() - t1
-    recs_all = writer.records
-    if not recs_all:
-        raise SimViewError(
-            f"exploring {scene.name!r} gave no crop in {len(tasks)} frames: no instance passed "
-            f"min area {cfg.crops.min_area} px / min side {cfg.crops.min_side} px; lower them or "
-            "check the scene's instances"
+        out = writer.dir
+        fs = free_space if free_space is not None else compute_free_space(scene, cfg.free_space)
+        t_fs = time.perf_counter() - t0
+        points = exploration_points(fs, cfg.spacing)
+        if len(points) == 0:
+            raise SimViewError(
+                f"no exploration point: the free region of {scene.name!r} ({fs.area_m2:.2f} m²) "
+                f"holds no point of a {cfg.spacing} m grid; use a smaller --spacing"
+            )
+        used = select_points(len(points), cfg.max_points, cfg.seed)
+        fs.save(out)
+        unused = np.setdiff1d(np.arange(len(points)), used)
+        fs.save_png(out / "free_space.png", points[used], extra_points=points[unused])
+        tasks = frame_tasks(points, used, fs.floor_y, cfg)
+        log.info("%d points, %d frames", len(used), len(tasks))
+        t1 = time.perf_counter()
+        bar = tqdm(
+            total=len(tasks), unit="frame", desc="explore", disable=not progress, leave=False
         )
-    per_cat = Counter(r.category for r in recs_all)
-    points_per_inst: dict[int, set[int]] = {}
-    for r in recs_all:
-        points_per_inst.setdefault(r.instance_id, set()).add(r.point_id)
-    goal_ids = scene.ids_of(list(GOAL_CATEGORIES))
-    seconds = time.perf_counter() - t0
-    summary: dict[str, object] = {
-        "scene": scene.name,
-        "scene_dir": str(Path(scene_dir).resolve()) if scene_dir is not None else None,
-        "points": int(len(used)),
-        "points_total": int(len(points)),
-        "frames": len(tasks),
-        "crops": len(recs_all),
-        "instances": len(scene.instances),
-        "instances_seen": len(points_per_inst),
-        "crops_per_category": dict(sorted(per_cat.items())),
-        "points_per_instance": {str(k): len(v) for k, v in sorted(points_per_inst.items())},
-        "goal_instances_unseen": [i for i in goal_ids if i not in points_per_inst],
-        "free_area_m2": round(fs.area_m2, 3),
-        "floor_y": fs.floor_y,
-        "seconds": round(seconds, 3),
-        "seconds_free_space": round(t_fs, 3),
-        "seconds_frames": round(t_render, 3),
-        "frames_per_s": round(len(tasks) / max(t_render, 1e-9), 3),
-        "crops_per_s": round(len(recs_all) / max(t_render, 1e-9), 3),
-        "config": _config_json(cfg),
-    }
-    writer.finish(instances=instances_json(scene, scene_dir), summary=summary)
+        try:
+            for recs in _run_frames(scene, tasks, cfg, out):
+                writer.extend(recs)
+                bar.update(1)
+        finally:
+            bar.close()
+        t_render = time.perf_counter() - t1
+        recs_all = writer.records
+        if not recs_all:
+            raise SimViewError(
+                f"exploring {scene.name!r} gave no crop in {len(tasks)} frames: no instance "
+                f"passed min area {cfg.crops.min_area} px / min side {cfg.crops.min_side} px; "
+                "lower them or check the scene's instances"
+            )
+        per_cat = Counter(r.category for r in recs_all)
+        points_per_inst: dict[int, set[int]] = {}
+        for r in recs_all:
+            points_per_inst.setdefault(r.instance_id, set()).add(r.point_id)
+        goal_ids = scene.ids_of(list(GOAL_CATEGORIES))
+        seconds = time.perf_counter() - t0
+        summary: dict[str, object] = {
+            "scene": scene.name,
+            "scene_dir": str(Path(scene_dir).resolve()) if scene_dir is not None else None,
+            "points": int(len(used)),
+            "points_total": int(len(points)),
+            "frames": len(tasks),
+            "crops": len(recs_all),
+            "instances": len(scene.instances),
+            "instances_seen": len(points_per_inst),
+            "crops_per_category": dict(sorted(per_cat.items())),
+            "points_per_instance": {str(k): len(v) for k, v in sorted(points_per_inst.items())},
+            "goal_instances_unseen": [i for i in goal_ids if i not in points_per_inst],
+            "free_area_m2": round(fs.area_m2, 3),
+            "floor_y": fs.floor_y,
+            "seconds": round(seconds, 3),
+            "seconds_free_space": round(t_fs, 3),
+            "seconds_frames": round(t_render, 3),
+            "frames_per_s": round(len(tasks) / max(t_render, 1e-9), 3),
+            "crops_per_s": round(len(recs_all) / max(t_render, 1e-9), 3),
+            "config": _config_json(cfg),
+        }
+        writer.finish(instances=instances_json(scene, scene_dir), summary=summary)
+    except BaseException:
+        writer.abort()
+        raise
     return ExploreResult(
-        out, len(used), len(tasks), len(recs_all), len(points_per_inst), seconds, summary
+        writer.dir, len(used), len(tasks), len(recs_all), len(points_per_inst), seconds, summary
     )
 
 

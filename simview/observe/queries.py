@@ -330,102 +330,110 @@ def make_queries(
     writer = ObservationWriter(
         out_dir, queries=True, overwrite=overwrite, compress_level=cfg.compress_level
     )
-    out = writer.dir
-    if obs_dir is not None and (Path(obs_dir) / "free_space.json").is_file():
-        fs = FreeSpace.load(obs_dir)
-    else:
-        fs = compute_free_space(scene, cfg.free_space)
-    points, points_from = exploration_points_for(fs, obs_dir, cfg.spacing)
-    ids = scene.ids_of(list(cfg.categories))
-    if not ids:
-        raise SimViewError(
-            f"scene {scene.name!r} has no instance of the goal categories "
-            f"{', '.join(cfg.categories)}"
-        )
-    results: dict[int, tuple[list[tuple[QueryView, str, str]], int, dict[str, int]]] = {}
-    bar = tqdm(total=len(ids), unit="instance", desc="queries", disable=not progress, leave=False)
     try:
-        if cfg.workers == 1 or len(ids) < 2:
-            _init_worker(scene, fs, points, cfg, out)
-            try:
-                for iid in ids:
-                    _, views, att, rej = _do_instance(iid)
-                    results[iid] = (views, att, rej)
-                    bar.update(1)
-            finally:
-                _W.clear()
+        out = writer.dir
+        if obs_dir is not None and (Path(obs_dir) / "free_space.json").is_file():
+            fs = FreeSpace.load(obs_dir)
         else:
-            ctx = mp.get_context("fork")
-            with ctx.Pool(
-                cfg.workers, initializer=_init_worker, initargs=(scene, fs, points, cfg, out)
-            ) as pool:
-                for iid, views, att, rej in pool.imap(_do_instance, ids):
-                    results[iid] = (views, att, rej)
-                    bar.update(1)
-    finally:
-        bar.close()
-    shortfall = []
-    attempts_total = 0
-    rejected_total = dict.fromkeys(REJECT_REASONS, 0)
-    qid = 0
-    for iid in ids:
-        views, att, rej = results[iid]
-        attempts_total += att
-        for k, v in rej.items():
-            rejected_total[k] += v
-        if len(views) < cfg.per_instance:
-            shortfall.append(
-                {
-                    "instance_id": iid,
-                    "category": scene.category_of(iid),
-                    "got": len(views),
-                    "attempts": att,
-                }
+            fs = compute_free_space(scene, cfg.free_space)
+        points, points_from = exploration_points_for(fs, obs_dir, cfg.spacing)
+        ids = scene.ids_of(list(cfg.categories))
+        if not ids:
+            raise SimViewError(
+                f"scene {scene.name!r} has no instance of the goal categories "
+                f"{', '.join(cfg.categories)}"
             )
-        for view, img_rel, crop_rel in views:
-            writer.add(
-                ObservationRecord(
-                    instance_id=iid,
-                    category=view.category,
-                    frame_id=qid,
-                    point_id=-1,
-                    position=view.pose.position,
-                    rotation=view.pose.rotation,
-                    hfov=view.hfov,
-                    width=cfg.size,
-                    height=cfg.size,
-                    bbox=view.bbox,
-                    mask_area=view.mask_area,
-                    truncated=view.truncated,
-                    crop=crop_rel,
-                    visibility=view.visibility,
-                    image=img_rel,
-                )
-            )
-            qid += 1
-    if qid == 0:
-        raise SimViewError(
-            f"no valid goal view for any of {len(ids)} goal instances of {scene.name!r} in "
-            f"{cfg.max_attempts} attempts each; check the free space and object sizes"
+        results: dict[int, tuple[list[tuple[QueryView, str, str]], int, dict[str, int]]] = {}
+        bar = tqdm(
+            total=len(ids), unit="instance", desc="queries", disable=not progress, leave=False
         )
-    fs.save(out)
-    cams = np.array([[r.position[0], r.position[2]] for r in writer.records])
-    fs.save_png(out / "free_space.png", cams, extra_points=points)
-    summary: dict[str, object] = {
-        "scene": scene.name,
-        "scene_dir": str(Path(scene_dir).resolve()) if scene_dir is not None else None,
-        "queries": qid,
-        "instances": len(ids),
-        "per_instance": cfg.per_instance,
-        "queries_per_instance": {str(i): len(results[i][0]) for i in ids},
-        "shortfall": shortfall,
-        "attempts": attempts_total,
-        "rejected": rejected_total,
-        "exploration_points": int(len(points)),
-        "exploration_points_from": points_from,
-        "distance": "horizontal (x-z) distance from the camera to the object's bounding-box centre",
-        "seconds": round(time.perf_counter() - t0, 3),
-        "config": asdict(cfg),
-    }
-    writer.finish(instances=instances_json(scene, scene_dir), summary=summary)
+        try:
+            if cfg.workers == 1 or len(ids) < 2:
+                _init_worker(scene, fs, points, cfg, out)
+                try:
+                    for iid in ids:
+                        _, views, att, rej = _do_instance(iid)
+                        results[iid] = (views, att, rej)
+                        bar.update(1)
+                finally:
+                    _W.clear()
+            else:
+                ctx = mp.get_context("fork")
+                with ctx.Pool(
+                    cfg.workers, initializer=_init_worker, initargs=(scene, fs, points, cfg, out)
+                ) as pool:
+                    for iid, views, att, rej in pool.imap(_do_instance, ids):
+                        results[iid] = (views, att, rej)
+                        bar.update(1)
+        finally:
+            bar.close()
+        shortfall = []
+        attempts_total = 0
+        rejected_total = dict.fromkeys(REJECT_REASONS, 0)
+        qid = 0
+        for iid in ids:
+            views, att, rej = results[iid]
+            attempts_total += att
+            for k, v in rej.items():
+                rejected_total[k] += v
+            if len(views) < cfg.per_instance:
+                shortfall.append(
+                    {
+                        "instance_id": iid,
+                        "category": scene.category_of(iid),
+                        "got": len(views),
+                        "attempts": att,
+                    }
+                )
+            for view, img_rel, crop_rel in views:
+                writer.add(
+                    ObservationRecord(
+                        instance_id=iid,
+                        category=view.category,
+                        frame_id=qid,
+                        point_id=-1,
+                        position=view.pose.position,
+                        rotation=view.pose.rotation,
+                        hfov=view.hfov,
+                        width=cfg.size,
+                        height=cfg.size,
+                        bbox=view.bbox,
+                        mask_area=view.mask_area,
+                        truncated=view.truncated,
+                        crop=crop_rel,
+                        visibility=view.visibility,
+                        image=img_rel,
+                    )
+                )
+                qid += 1
+        if qid == 0:
+            raise SimViewError(
+                f"no valid goal view for any of {len(ids)} goal instances of {scene.name!r} in "
+                f"{cfg.max_attempts} attempts each; check the free space and object sizes"
+            )
+        fs.save(out)
+        cams = np.array([[r.position[0], r.position[2]] for r in writer.records])
+        fs.save_png(out / "free_space.png", cams, extra_points=points)
+        summary: dict[str, object] = {
+            "scene": scene.name,
+            "scene_dir": str(Path(scene_dir).resolve()) if scene_dir is not None else None,
+            "queries": qid,
+            "instances": len(ids),
+            "per_instance": cfg.per_instance,
+            "queries_per_instance": {str(i): len(results[i][0]) for i in ids},
+            "shortfall": shortfall,
+            "attempts": attempts_total,
+            "rejected": rejected_total,
+            "exploration_points": int(len(points)),
+            "exploration_points_from": points_from,
+            "distance": (
+                "horizontal (x-z) distance from the camera to the object's bounding-box centre"
+            ),
+            "seconds": round(time.perf_counter() - t0, 3),
+            "config": asdict(cfg),
+        }
+        writer.finish(instances=instances_json(scene, scene_dir), summary=summary)
+    except BaseException:
+        writer.abort()
+        raise
     return summary

@@ -20,6 +20,7 @@ import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import TracebackType
 
 import numpy as np
 import numpy.typing as npt
@@ -27,7 +28,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from simview.errors import SimViewError
-from simview.io import atomic_path, prepare_out_dir, write_json, write_png
+from simview.io import StagedDir, atomic_path, write_json, write_png
 from simview.scene.types import Scene
 
 __all__ = [
@@ -35,11 +36,14 @@ __all__ = [
     "OBS_TABLE",
     "QUERY_SCHEMA",
     "QUERY_TABLE",
+    "RUN_ENTRIES",
     "RUN_FILES",
     "ObservationRecord",
     "ObservationTable",
     "ObservationWriter",
+    "PATH_COLUMNS",
     "QueryTable",
+    "check_inside",
     "instances_json",
     "read_observations",
     "read_queries",
@@ -235,7 +239,10 @@ class ObservationTable:
         return np.asarray(self.table.column(name).to_numpy(), dtype=dtype)
 
     def files(self, name: str = "crop") -> list[Path]:
-        """A path column (``crop``, or ``image`` for queries) joined to :attr:`dir`."""
+        """A path column (``crop``, or ``image`` for queries) joined to :attr:`dir`.
+
+        Every path was checked on reading to stay inside :attr:`dir` (:func:`check_inside`).
+        """
         return [self.dir / str(rel) for rel in self.values(name)]
 
 
@@ -268,6 +275,37 @@ def _locate(path: str | os.PathLike[str], names: Sequence[str]) -> tuple[Path, P
     raise SimViewError(f"{p} does not exist; pass a directory holding {' or '.join(names)}")
 
 
+#: Columns holding file paths relative to the table's directory.
+PATH_COLUMNS = ("crop", "image")
+
+
+def check_inside(d: Path, rels: Sequence[object], table: Path, column: str) -> None:
+    """Refuse a path column whose entries leave the directory ``d``.
+
+    Each entry must be a non-empty relative path (no absolute path, no null) and its
+    ``resolve()`` (symlinks followed, ``..`` applied) must lie inside ``d.resolve()``, so a table
+    can only name files of its own directory.
+
+    Raises:
+        SimViewError: naming the first offending row.
+    """
+    root = d.resolve()
+    for k, rel in enumerate(rels):
+        if not isinstance(rel, str) or rel.strip() == "":
+            raise SimViewError(f"table {table}: row {k} has no {column} path ({rel!r})")
+        if os.path.isabs(rel) or Path(rel).is_absolute():
+            raise SimViewError(
+                f"table {table}: row {k} {column} path {rel!r} is absolute; paths must be "
+                "relative to the table's directory"
+            )
+        target = (root / rel).resolve()
+        if target != root and root not in target.parents:
+            raise SimViewError(
+                f"table {table}: row {k} {column} path {rel!r} points outside {root}; "
+                "refusing to read it"
+            )
+
+
 def _read(
     path: str | os.PathLike[str],
     names: Sequence[str],
@@ -286,8 +324,11 @@ def _read(
             raise SimViewError(f"table {p} lacks columns {missing}; it is not a SimView table")
         read = None if columns is None else [*need, *(c for c in optional if c in present)]
         table = pq.read_table(p, columns=read)
-    except (pa.ArrowInvalid, OSError) as e:
+    except (pa.ArrowException, OSError) as e:
         raise SimViewError(f"cannot read table {p}: {e}") from None
+    for name in PATH_COLUMNS:
+        if name in table.column_names:
+            check_inside(d, table.column(name).to_pylist(), p, name)
     if check_crops:
         gone = [c for c in table.column("crop").to_pylist() if not (d / c).is_file()]
         if gone:
@@ -314,7 +355,8 @@ def read_observations(
         check_crops: also check that every crop file exists.
 
     Raises:
-        SimViewError: no table, a table missing required columns, or a missing crop.
+        SimViewError: no table, a table missing required columns, a path (``crop``) that is
+            absolute or leaves the directory, or a missing crop.
     """
     d, p, t = _read(path, (OBS_TABLE,), columns, optional, check_crops)
     return ObservationTable(d, p, t)
@@ -333,7 +375,8 @@ def read_queries(
     :data:`QUERY_SCHEMA`.
 
     Raises:
-        SimViewError: no table, a table missing required columns, or a missing crop.
+        SimViewError: no table, a table missing required columns, a path (``crop``, ``image``)
+            that is absolute or leaves the directory, or a missing crop.
     """
     d, p, t = _read(path, (QUERY_TABLE,), columns, optional, check_crops)
     return QueryTable(d, p, t)
@@ -379,20 +422,47 @@ def instances_json(scene: Scene, scene_dir: str | os.PathLike[str] | None) -> di
     }
 
 
+#: Names of the entries an observation or query directory holds (what ``--overwrite`` replaces).
+RUN_ENTRIES = (
+    OBS_TABLE,
+    QUERY_TABLE,
+    "summary.json",
+    "instances.json",
+    "sources.json",
+    "free_space.npy",
+    "free_space.json",
+    "free_space.png",
+    "crops",
+    "images",
+)
+
+
 class ObservationWriter:
     """Writes one observation (or query) directory: crops, then metadata, then the table.
 
+    Everything is written into a temporary directory beside ``out_dir``
+    (``.NAME.tmp-PID-RANDOM``, :class:`~simview.io.StagedDir`; :attr:`dir` is where to write) that
+    :meth:`finish` renames over ``out_dir`` once complete, so a kill or an error at any moment
+    leaves the old output (or none) and a rerun works. The output is locked while being written
+    (a second writer is refused), and stale temporaries of dead runs are removed first. Call
+    :meth:`abort` on failure (or use the writer as a context manager) to remove the temporary
+    directory at once; a killed run's is removed by the next run.
+
     Example:
-        >>> w = ObservationWriter(out, overwrite=False)          # doctest: +SKIP
-        >>> rel = w.write_crop("000001_12", crop_rgb)             # doctest: +SKIP
-        >>> w.add(ObservationRecord(..., crop=rel))               # doctest: +SKIP
-        >>> w.finish(instances=instances_json(scene, None), summary={...})  # doctest: +SKIP
+        >>> with ObservationWriter(out, overwrite=False) as w:     # doctest: +SKIP
+        ...     rel = w.write_crop("000001_12", crop_rgb)
+        ...     w.add(ObservationRecord(..., crop=rel))
+        ...     w.finish(instances=instances_json(scene, None), summary={...})
 
     Args:
-        out_dir: output directory (created; refused when not empty unless ``overwrite``).
+        out_dir: output directory (refused when it exists, is not empty and ``overwrite`` is
+            not given, or holds files no SimView run writes there).
         queries: write ``queries.parquet`` (query schema) instead of ``observations.parquet``.
-        overwrite: clear a previous run's files first.
+        overwrite: replace a previous run's directory (only once the new one is complete).
         compress_level: PNG compression level 0–9 (low is fast).
+
+    Raises:
+        SimViewError: a bad or locked output directory.
     """
 
     def __init__(
@@ -403,12 +473,21 @@ class ObservationWriter:
         overwrite: bool = False,
         compress_level: int = 1,
     ) -> None:
-        self.dir = prepare_out_dir(out_dir, overwrite=overwrite, owned=RUN_FILES)
+        self.out = Path(out_dir)
         self.queries = queries
         self.compress_level = compress_level
-        (self.dir / "crops").mkdir(exist_ok=True)
+        self._stage = StagedDir(
+            out_dir,
+            overwrite=overwrite,
+            marker=QUERY_TABLE if queries else OBS_TABLE,
+            owned=RUN_ENTRIES,
+            what="query directory" if queries else "observation directory",
+        ).open()
+        #: Where the run writes: the temporary directory until :meth:`finish`, then ``out_dir``.
+        self.dir = self._stage.tmp
+        (self.dir / "crops").mkdir()
         if queries:
-            (self.dir / "images").mkdir(exist_ok=True)
+            (self.dir / "images").mkdir()
         self.records: list[ObservationRecord] = []
 
     def write_crop(self, name: str, image: np.ndarray, folder: str = "crops") -> str:
@@ -428,16 +507,45 @@ class ObservationWriter:
             self.add(r)
 
     def finish(self, *, instances: dict[str, object], summary: dict[str, object]) -> Path:
-        """Write ``instances.json``, ``summary.json`` and, last, the table; returns its path.
+        """Write the metadata and, last, the table, then rename the directory over ``out_dir``.
+
+        Writes ``instances.json``, ``summary.json`` and the table; afterwards :attr:`dir` is
+        ``out_dir``. Returns the table's path there.
 
         Raises:
-            SimViewError: when a row names a crop that is not on disk.
+            SimViewError: when a row names a crop that is not on disk (nothing is renamed).
         """
-        for r in self.records:
-            for rel in (r.crop, r.image):
-                if rel is not None and not (self.dir / rel).is_file():
-                    raise SimViewError(f"crop {self.dir / rel} is missing; the run did not finish")
-        write_json(self.dir / "instances.json", instances)
-        write_json(self.dir / "summary.json", summary)
-        table = records_to_table(self.records, queries=self.queries)
-        return write_table(table, self.dir / (QUERY_TABLE if self.queries else OBS_TABLE))
+        try:
+            for r in self.records:
+                for rel in (r.crop, r.image):
+                    if rel is not None and not (self.dir / rel).is_file():
+                        raise SimViewError(
+                            f"crop {self.out / rel} is missing; the run did not finish"
+                        )
+            write_json(self.dir / "instances.json", instances)
+            write_json(self.dir / "summary.json", summary)
+            table = records_to_table(self.records, queries=self.queries)
+            name = QUERY_TABLE if self.queries else OBS_TABLE
+            write_table(table, self.dir / name)
+        except BaseException:
+            self.abort()
+            raise
+        self._stage.commit()
+        self.dir = self.out
+        return self.out / name
+
+    def abort(self) -> None:
+        """Remove the temporary directory and release the lock (the old output stays)."""
+        self._stage.abort()
+
+    def __enter__(self) -> ObservationWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if not self._stage.done:
+            self.abort()

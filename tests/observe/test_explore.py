@@ -181,7 +181,7 @@ def test_refuses_non_empty_or_unusable_out(room, fs, tmp_path, run):
     assert read_table(o, check_crops=True).num_rows == n
 
 
-def test_interrupted_run_leaves_no_table(room, fs, tmp_path, monkeypatch):
+def test_interrupted_run_leaves_old_output_or_nothing(room, fs, tmp_path, monkeypatch):
     calls = {"n": 0}
     real = explore_mod._do_frame
 
@@ -195,10 +195,19 @@ def test_interrupted_run_leaves_no_table(room, fs, tmp_path, monkeypatch):
     cfg = ExploreConfig(spacing=0.6, headings=6, workers=1, **SMALL)
     with pytest.raises(KeyboardInterrupt):
         explore(room, tmp_path / "o", cfg, free_space=fs)
-    assert not (tmp_path / "o" / "observations.parquet").exists()
-    assert list((tmp_path / "o" / "crops").glob("*.png"))  # crops of the first frames exist
-    with pytest.raises(SimViewError, match="unfinished"):
-        read_table(tmp_path / "o")
+    assert calls["n"] > 30  # it had written crops when interrupted
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no output, no temporary, no lock
+    # an interrupted --overwrite keeps the old output whole
+    monkeypatch.setattr(explore_mod, "_do_frame", real)
+    small = ExploreConfig(spacing=0.6, headings=2, max_points=2, workers=1, **SMALL)
+    explore(room, tmp_path / "o", small, free_space=fs)
+    before = read_table(tmp_path / "o", check_crops=True)
+    calls["n"] = 0
+    monkeypatch.setattr(explore_mod, "_do_frame", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        explore(room, tmp_path / "o", cfg, free_space=fs, overwrite=True)
+    assert read_table(tmp_path / "o", check_crops=True).equals(before)
+    assert [p.name for p in tmp_path.iterdir()] == ["o"]
 
 
 def test_no_crop_at_all_is_an_error(room, fs, tmp_path):
