@@ -6,9 +6,12 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from simview.errors import SimViewError
+
+if TYPE_CHECKING:
+    from simview.memory.store import Memory
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -62,8 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def _register(args: argparse.Namespace) -> int:
-    from simview.memory import encoding
-    from simview.memory.store import Memory
+    from simview.io import check_output, output_lock
 
     if args.batch_size < 1:
         raise SimViewError(f"--batch-size must be >= 1, got {args.batch_size}")
@@ -75,6 +77,24 @@ def _register(args: argparse.Namespace) -> int:
         )
     if args.append and args.overwrite:
         raise SimViewError("--append and --overwrite exclude each other")
+    # Lock --out and prove it can be written before any embedding (a long run must not fail at
+    # its end); the save below takes the same lock again.
+    with output_lock(out, "memory directory"):
+        check_output(out, overwrite=True, marker="header.json", what="memory directory")
+        mem = _build_or_append(args, out, exists)
+        path = mem.save(out)
+    h = mem.header
+    print(
+        f"{path}: {h.count} vectors of {h.n_instances} instances "
+        f"({h.encoder}, d={h.dim}, {h.dtype}, {len(h.sources)} source(s))"
+    )
+    return 0
+
+
+def _build_or_append(args: argparse.Namespace, out: Path, exists: bool) -> Memory:
+    from simview.memory import encoding
+    from simview.memory.store import Memory
+
     kw = {"batch_size": args.batch_size, "precision": args.precision, "progress": True}
     if args.append and exists:
         old = Memory.load(out)
@@ -95,13 +115,7 @@ def _register(args: argparse.Namespace) -> int:
             dtype=args.dtype,
             **kw,  # type: ignore[arg-type]
         )
-    path = mem.save(out)
-    h = mem.header
-    print(
-        f"{path}: {h.count} vectors of {h.n_instances} instances "
-        f"({h.encoder}, d={h.dim}, {h.dtype}, {len(h.sources)} source(s))"
-    )
-    return 0
+    return mem
 
 
 def _fmt(v: tuple[float, float, float] | None) -> str:

@@ -23,10 +23,11 @@ id is kept in ``source_obs_id``. All sources must describe the same scene.
 Saving is atomic: everything is written and fsynced into a temporary directory next to the
 target, then the old directory is renamed away, the new one renamed in and the old one deleted.
 A crash between the two renames leaves the complete old memory at ``.NAME.old-*``;
-Saving is atomic: everything is written and fsynced into a temporary directory next to the
-target, then the old directory is renamed away, the new one renamed in and the old one deleted.
-A crash between the two renames leaves the complete old memory at ``.NAME.old-*``;
-:func:`load_memory_dir` and :func:`save_memory_dir` put it back.
+:func:`load_memory_dir` and :func:`save_memory_dir` put it back (:class:`simview.io.StagedDir`).
+
+Loading trusts nothing: ``vectors.npy`` is read without pickle and checked against the header
+(dtype, shape, finite values), the tables' columns, types, nulls and row counts are checked, and
+every problem is one :class:`~simview.errors.SimViewError` line naming the file.
 """
 
 from __future__ import annotations
@@ -34,8 +35,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import secrets
-import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -44,8 +43,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from simview import __version__
+from simview import __version__, validate
 from simview.errors import SimViewError
+from simview.io import StagedDir, recover_swap
 from simview.memory.encoding import EncoderSignature
 
 log = logging.getLogger(__name__)
@@ -69,6 +69,9 @@ class Source:
         free_space_dir: directory holding ``free_space.npy/json`` (None when not explored).
         n_obs: number of observations (vectors) taken from it.
         obs_id_offset: added to its obs_ids to make them unique in the memory.
+        fingerprint: sha256 of its observation table and crop names and sizes (None in
+            memories written before it was recorded); a copy of a registered directory has the
+            same one and is refused by ``--append``.
     """
 
     path: str
@@ -77,6 +80,7 @@ class Source:
     free_space_dir: str | None
     n_obs: int
     obs_id_offset: int
+    fingerprint: str | None = None
 
 
 @dataclass(frozen=True)
@@ -112,6 +116,8 @@ class MemoryHeader:
     @classmethod
     def from_json(cls, d: dict[str, Any], where: Path) -> MemoryHeader:
         """Parse a header dict; refuses a newer format version with a clear error."""
+        if not isinstance(d, dict):
+            raise SimViewError(f"{where}: header.json is not a JSON object; not a memory")
         version = d.get("format_version")
         if not isinstance(version, int):
             raise SimViewError(f"{where}: header.json has no integer format_version; not a memory")
@@ -120,12 +126,28 @@ class MemoryHeader:
                 f"{where}: memory format version {version} is newer than this simview "
                 f"({__version__}) reads (up to {FORMAT_VERSION}); upgrade simview or re-register"
             )
+        hp = where / "header.json"
         try:
             sources = tuple(Source(**s) for s in d["sources"])
             fields = {k: d[k] for k in cls.__dataclass_fields__ if k in d and k != "sources"}
-            return cls(sources=sources, **fields)
+            header = cls(sources=sources, **fields)
         except (KeyError, TypeError) as e:
             raise SimViewError(f"{where}: header.json is incomplete or malformed ({e})") from None
+        validate.integer(header.dim, f"{hp}: dim", min_value=1)
+        validate.integer(header.count, f"{hp}: count", min_value=0)
+        validate.integer(header.n_instances, f"{hp}: n_instances", min_value=0)
+        if header.dtype not in DTYPES:
+            raise SimViewError(
+                f"{hp}: dtype must be one of {', '.join(DTYPES)}, got {header.dtype!r}"
+            )
+        for k, src in enumerate(header.sources):
+            if not isinstance(src.path, str):
+                raise SimViewError(f"{hp}: sources[{k}].path must be a string, got {src.path!r}")
+            validate.integer(src.n_obs, f"{hp}: sources[{k}].n_obs", min_value=0)
+            validate.integer(src.obs_id_offset, f"{hp}: sources[{k}].obs_id_offset")
+        if not isinstance(header.preprocess, dict):
+            raise SimViewError(f"{hp}: preprocess must be an object")
+        return header
 
 
 @dataclass(frozen=True)
@@ -167,10 +189,13 @@ class MemoryContents:
 
 def vec3(v: Any) -> tuple[float, float, float] | None:
     """Three finite floats as a tuple; None for None or anything else."""
-    if v is None:
+    if not isinstance(v, list | tuple | np.ndarray) or len(v) != 3:
         return None
-    a = [float(x) for x in v]
-    if len(a) != 3 or not all(np.isfinite(a)):
+    try:
+        a = [float(x) for x in v]
+    except (TypeError, ValueError):
+        return None
+    if not all(np.isfinite(a)):
         return None
     return (a[0], a[1], a[2])
 
@@ -179,23 +204,15 @@ def save_memory_dir(m: MemoryContents, out_dir: Path | str) -> Path:
     """Write the memory directory atomically; returns its absolute path.
 
     Everything goes into a temporary sibling directory (fsynced), which then replaces
-    ``out_dir``: a crash at any point leaves either the old or the new memory.
+    ``out_dir`` (:class:`~simview.io.StagedDir`): a crash at any point leaves either the old or
+    the new memory. The output is locked while written; temporaries of dead runs are removed.
+
+    Raises:
+        SimViewError: ``out_dir`` exists and is not a memory, is locked or cannot be written.
     """
     out = Path(out_dir).expanduser().resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    _recover(out)
-    if out.exists() and not (out / "header.json").is_file():
-        if not out.is_dir() or any(out.iterdir()):
-            raise SimViewError(f"{out} exists and is not a memory directory; choose another --out")
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}"
-    tmp.mkdir()
-    try:
+    with StagedDir(out, overwrite=True, marker="header.json", what="memory directory") as tmp:
         _write_files(m, tmp)
-        _fsync_dir(tmp)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    _swap_in(tmp, out)
     return out
 
 
@@ -243,65 +260,143 @@ def _write_files(m: MemoryContents, d: Path) -> None:
 
 
 def load_memory_dir(mem_dir: Path | str, *, mmap: bool = True) -> MemoryContents:
-    """Read a memory directory.
+    """Read a memory directory, trusting none of its files.
 
     Args:
         mem_dir: the directory written by :func:`save_memory_dir`.
         mmap: memory-map ``vectors.npy`` read-only instead of reading it into RAM.
 
     Raises:
-        SimViewError: when it is not a (complete) memory or has a newer format version.
+        SimViewError: one line naming the file: not a (complete) memory, a newer format version,
+            a malformed ``header.json``, an empty, truncated, pickled or non-finite
+            ``vectors.npy`` or one whose dtype / shape differs from the header, tables with
+            missing columns, nulls, wrong types or row counts, or a crop outside its source.
     """
     d = Path(mem_dir).expanduser().resolve()
-    _recover(d)
+    recover_swap(d, "header.json")
     hp = d / "header.json"
     if not hp.is_file():
         raise SimViewError(f"{d}: not a memory directory (no header.json); run `simview register`")
     try:
         raw = json.loads(hp.read_text())
-    except ValueError as e:
+    except (ValueError, OSError) as e:
         raise SimViewError(f"{hp}: not valid JSON ({e})") from None
     header = MemoryHeader.from_json(raw, d)
-    try:
-        vectors = np.load(d / "vectors.npy", mmap_mode="r" if mmap else None)
-        obs = pq.read_table(d / "observations.parquet")
-        ins = pq.read_table(d / "instances.parquet")
-    except (OSError, ValueError) as e:
-        raise SimViewError(f"{d}: memory files are missing or unreadable ({e})") from None
-    if vectors.shape != (header.count, header.dim) or str(vectors.dtype) != header.dtype:
-        raise SimViewError(
-            f"{d}: vectors.npy is {vectors.shape} {vectors.dtype}, header says "
-            f"({header.count}, {header.dim}) {header.dtype}; the memory is corrupt"
-        )
-    if obs.num_rows != header.count:
-        raise SimViewError(
-            f"{d}: observations.parquet has {obs.num_rows} rows, expected {header.count}"
-        )
+    vectors = _load_vectors(d / "vectors.npy", header, mmap)
+    obs = _read_columns(d / "observations.parquet", _OBS_COLUMNS, header.count)
+    ins = _read_columns(d / "instances.parquet", _INSTANCE_COLUMNS, None)
+    op = d / "observations.parquet"
+    source = np.asarray(obs["source"].to_numpy(), np.int32)
+    if len(source) and (source.min() < 0 or source.max() >= len(header.sources)):
+        raise SimViewError(f"{op}: source index outside the header's {len(header.sources)} sources")
+    crop = np.asarray(obs["crop"].to_pylist(), dtype=object)
+    roots = [os.path.normpath(s.path) + os.sep for s in header.sources]
+    for r, (c, si) in enumerate(zip(crop.tolist(), source.tolist(), strict=True)):
+        if not os.path.isabs(c) or not os.path.normpath(c).startswith(roots[si]):
+            raise SimViewError(
+                f"{op}: row {r} crop {c!r} is not inside its source {header.sources[si].path}"
+            )
+    instance_id = np.asarray(obs["instance_id"].to_numpy(), np.int32)
+    if len(instance_id) and (instance_id.min() <= 0 or np.any(np.diff(instance_id) < 0)):
+        raise SimViewError(f"{op}: instance_id must be > 0 and sorted; the memory is corrupt")
+    obs_id = np.asarray(obs["obs_id"].to_numpy(), np.int64)
+    if len(np.unique(obs_id)) != len(obs_id):
+        raise SimViewError(f"{op}: obs_id values are not unique; the memory is corrupt")
     instances: dict[int, InstanceRecord] = {}
-    cols = {name: ins.column(name).to_pylist() for name in ins.column_names}
-    for k in range(ins.num_rows):
+    cols = {name: ins[name].to_pylist() for name in _INSTANCE_COLUMNS}
+    ip = d / "instances.parquet"
+    for k in range(len(cols["instance_id"])):
         c = [cols[n][k] for n in ("cx", "cy", "cz")]
         b = [cols[n][k] for n in _BOUND_COLS]
-        iid = int(cols["instance_id"][k])
-        instances[iid] = InstanceRecord(
-            instance_id=iid,
-            category=str(cols["category"][k]),
-            region=int(cols["region"][k]),
+        iid, cat, region, n_obs = (
+            cols[n][k] for n in ("instance_id", "category", "region", "n_obs")
+        )
+        if iid is None or cat is None or region is None or n_obs is None:
+            raise SimViewError(f"{ip}: row {k} has a null instance_id, category, region or n_obs")
+        instances[int(iid)] = InstanceRecord(
+            instance_id=int(iid),
+            category=str(cat),
+            region=int(region),
             centroid=None if None in c else vec3(c),
             bounds_min=None if None in b else vec3(b[:3]),
             bounds_max=None if None in b else vec3(b[3:]),
-            n_obs=int(cols["n_obs"][k]),
+            n_obs=int(n_obs),
         )
+    unknown = set(np.unique(instance_id).tolist()) - set(instances)
+    if unknown:
+        raise SimViewError(f"{ip}: no row for instance {min(unknown)} of observations.parquet")
     return MemoryContents(
         header,
         vectors,
-        np.asarray(obs.column("obs_id").to_numpy(), np.int64),
-        np.asarray(obs.column("instance_id").to_numpy(), np.int32),
-        np.asarray(obs.column("crop").to_pylist(), dtype=object),
-        np.asarray(obs.column("source").to_numpy(), np.int32),
-        np.asarray(obs.column("source_obs_id").to_numpy(), np.int64),
+        obs_id,
+        instance_id,
+        crop,
+        source,
+        np.asarray(obs["source_obs_id"].to_numpy(), np.int64),
         instances,
     )
+
+
+#: Columns of the memory's tables and their types.
+_OBS_COLUMNS = {
+    "obs_id": pa.int64(),
+    "instance_id": pa.int32(),
+    "crop": pa.string(),
+    "source": pa.int32(),
+    "source_obs_id": pa.int64(),
+}
+_INSTANCE_COLUMNS = {
+    "instance_id": pa.int32(),
+    "category": pa.string(),
+    "region": pa.int32(),
+    **{n: pa.float64() for n in ("cx", "cy", "cz", *_BOUND_COLS)},
+    "n_obs": pa.int32(),
+}
+
+
+def _load_vectors(path: Path, header: MemoryHeader, mmap: bool) -> np.ndarray:
+    """``vectors.npy``, no pickle, checked against the header (dtype, shape, finite)."""
+    try:
+        vectors = np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
+    except FileNotFoundError:
+        raise SimViewError(f"{path}: missing; the memory is incomplete") from None
+    except (OSError, ValueError, EOFError) as e:
+        raise SimViewError(
+            f"{path}: not a readable .npy array ({e}); the memory is corrupt"
+        ) from None
+    if not isinstance(vectors, np.ndarray):
+        raise SimViewError(f"{path}: not a single .npy array; the memory is corrupt")
+    if vectors.shape != (header.count, header.dim) or str(vectors.dtype) != header.dtype:
+        raise SimViewError(
+            f"{path}: {vectors.shape} {vectors.dtype}, header says "
+            f"({header.count}, {header.dim}) {header.dtype}; the memory is corrupt"
+        )
+    for start in range(0, len(vectors), 65536):  # in blocks: a memory-mapped file stays mapped
+        if not np.all(np.isfinite(vectors[start : start + 65536])):
+            raise SimViewError(f"{path}: holds NaN or infinite values; the memory is corrupt")
+    return vectors
+
+
+def _read_columns(path: Path, types: dict[str, pa.DataType], rows: int | None) -> pa.Table:
+    """A memory table with these columns (types as given, no nulls where not allowed)."""
+    try:
+        table = pq.read_table(path)
+    except FileNotFoundError:
+        raise SimViewError(f"{path}: missing; the memory is incomplete") from None
+    except (pa.ArrowException, OSError) as e:
+        raise SimViewError(f"{path}: not a readable parquet table ({e})") from None
+    missing = [c for c in types if c not in table.column_names]
+    if missing:
+        raise SimViewError(f"{path}: lacks columns {missing}; the memory is corrupt")
+    for name, typ in types.items():
+        col = table.column(name)
+        if col.type != typ:
+            raise SimViewError(f"{path}: column {name} is {col.type}, expected {typ}")
+        if typ != pa.float64() and col.null_count:
+            raise SimViewError(f"{path}: column {name} has {col.null_count} null value(s)")
+    if rows is not None and table.num_rows != rows:
+        raise SimViewError(f"{path}: {table.num_rows} rows, the header says {rows}")
+    return table
 
 
 def _write_parquet(table: pa.Table, path: Path) -> None:
@@ -309,47 +404,3 @@ def _write_parquet(table: pa.Table, path: Path) -> None:
         pq.write_table(table, f)
         f.flush()
         os.fsync(f.fileno())
-
-
-def _fsync_dir(d: Path) -> None:
-    fd = os.open(d, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _swap_in(tmp: Path, out: Path) -> None:
-    """Replace ``out`` by the complete directory ``tmp``: rename old away, new in, delete old."""
-    old = None
-    if out.exists():
-        old = out.parent / f".{out.name}.old-{os.getpid()}-{secrets.token_hex(4)}"
-        os.rename(out, old)
-    try:
-        os.rename(tmp, out)
-    except BaseException:
-        if old is not None and not out.exists():
-            os.rename(old, out)
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    _fsync_dir(out.parent)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
-def _recover(out: Path) -> None:
-    """Undo an interrupted swap: put back ``.NAME.old-*`` when ``out`` is missing."""
-    parent = out.parent
-    if not parent.is_dir():
-        return
-    olds = sorted(
-        (p for p in parent.glob(f".{out.name}.old-*") if (p / "header.json").is_file()),
-        key=lambda p: p.stat().st_mtime,
-    )
-    if not out.exists() and olds:
-        log.warning("%s: restoring the memory left at %s by an interrupted save", out, olds[-1])
-        os.rename(olds[-1], out)
-        olds = olds[:-1]
-    if out.exists():
-        for p in olds:
-            shutil.rmtree(p, ignore_errors=True)

@@ -13,8 +13,10 @@ id is kept in ``source_obs_id``. All sources must describe the same scene.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -71,6 +73,8 @@ class ObservationSet:
         scene: scene name or None.
         scene_dir: absolute scene directory or None.
         free_space_dir: the directory when it holds ``free_space.npy``, else None.
+        fingerprint: sha256 of the table file and the crops' names and sizes
+            (:func:`fingerprint`).
     """
 
     path: Path
@@ -82,13 +86,31 @@ class ObservationSet:
     scene: str | None = None
     scene_dir: str | None = None
     free_space_dir: str | None = None
+    fingerprint: str | None = None
+
+
+def fingerprint(table_path: Path, crops: Sequence[str]) -> str:
+    """A cheap content fingerprint of an observation directory.
+
+    sha256 over the bytes of its table, then each crop's relative name and size in bytes; two
+    byte-identical copies of one directory give the same value wherever they are.
+    """
+    h = hashlib.sha256()
+    with open(table_path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    root = table_path.parent
+    for c in crops:
+        h.update(f"\0{os.path.relpath(c, root)}\0{os.path.getsize(c)}".encode())
+    return h.hexdigest()
 
 
 def read_observations(obs_dir: Path | str) -> ObservationSet:
     """Read an observation directory's table and ``instances.json`` (docs/contracts.md, observe).
 
     Raises:
-        SimViewError: when the directory, its table or a crop is missing, or the table is empty.
+        SimViewError: when the directory, its table or a crop is missing, a crop path leaves the
+            directory, an instance id is <= 0, or the table is empty.
     """
     d = Path(obs_dir).expanduser().resolve()
     table = read_observation_table(
@@ -100,9 +122,22 @@ def read_observations(obs_dir: Path | str) -> ObservationSet:
     obs_id = table.array("obs_id", np.int64)
     if len(np.unique(obs_id)) != len(obs_id):
         raise SimViewError(f"{where}: obs_id values are not unique")
-    inst = table.array("instance_id", np.int32)
+    for name in ("obs_id", "instance_id"):
+        if table.table.column(name).null_count:
+            raise SimViewError(f"{where}: {name} has null values")
+    inst = table.array("instance_id", np.int64)
+    if inst.min() <= 0 or inst.max() > np.iinfo(np.int32).max:
+        bad = int(inst[(inst <= 0) | (inst > np.iinfo(np.int32).max)][0])
+        raise SimViewError(
+            f"{where}: instance_id {bad} is not a valid instance (ids are 1..2^31-1; 0 is "
+            "background); drop those rows"
+        )
+    inst = inst.astype(np.int32)
     if "category" in table.column_names:
-        cat = np.asarray(table.values("category"), dtype=object)
+        cat = np.asarray(
+            [str(c) if c is not None else "unknown" for c in table.values("category")],
+            dtype=object,
+        )
     else:
         cat = np.full(len(obs_id), "unknown", dtype=object)
     crops = np.asarray([str(c.resolve()) for c in table.files("crop")], object)
@@ -138,7 +173,8 @@ def read_observations(obs_dir: Path | str) -> ObservationSet:
     if scene_dir is not None:
         scene_dir = str(Path(scene_dir).expanduser().resolve())
     fs_dir = str(d) if (d / "free_space.npy").is_file() else None
-    return ObservationSet(d, obs_id, inst, cat, crops, records, scene, scene_dir, fs_dir)
+    fp = fingerprint(table.path, crops.tolist())
+    return ObservationSet(d, obs_id, inst, cat, crops, records, scene, scene_dir, fs_dir, fp)
 
 
 class Memory:
@@ -320,9 +356,15 @@ class Memory:
         self.check_encoder(encoder)
         sets = _read_all(obs_dirs)
         known = {s.path for s in self.header.sources}
+        prints = {s.fingerprint: s.path for s in self.header.sources if s.fingerprint}
         for s in sets:
             if str(s.path) in known:
                 raise SimViewError(f"{s.path} is already registered in this memory")
+            if s.fingerprint in prints:
+                raise SimViewError(
+                    f"{s.path} holds the same observations as {prints[s.fingerprint]}, which is "
+                    "already registered in this memory (a copy?); nothing appended"
+                )
         return self._extend(sets, encoder, batch_size, precision, progress)
 
     def _extend(
@@ -358,7 +400,15 @@ class Memory:
         for s in sets:
             offset = next_id - int(s.obs_id.min()) if sources else 0
             sources.append(
-                Source(str(s.path), s.scene, s.scene_dir, s.free_space_dir, len(s.obs_id), offset)
+                Source(
+                    str(s.path),
+                    s.scene,
+                    s.scene_dir,
+                    s.free_space_dir,
+                    len(s.obs_id),
+                    offset,
+                    s.fingerprint,
+                )
             )
             ids.append(s.obs_id + offset)
             src_idx.append(np.full(len(s.obs_id), len(sources) - 1, np.int32))
@@ -445,6 +495,9 @@ def _read_all(obs_dirs: Sequence[Path | str] | Path | str) -> list[ObservationSe
     paths = [s.path for s in sets]
     if len(set(paths)) != len(paths):
         raise SimViewError("the same observation directory is given twice")
+    prints = [s.fingerprint for s in sets]
+    if len(set(prints)) != len(prints):
+        raise SimViewError("two of the observation directories given are copies of each other")
     return sets
 
 

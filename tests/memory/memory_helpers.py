@@ -9,10 +9,12 @@ centre-cropped as its ``preprocess`` says, normalised, average-pooled to 8 × 8 
 from __future__ import annotations
 
 import hashlib
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from PIL import Image
 
@@ -192,3 +194,15 @@ def tiny_obs(tmp_path_factory):
     )
     res = explore(scene, root / "obs", cfg, scene_dir=scene_dir)
     return scene, res.out_dir
+
+
+def distinct_copy(src: Path, dst: Path) -> Path:
+    """A copy of an observation directory with the same rows whose table bytes differ.
+
+    A byte-identical copy is refused by ``append`` (its fingerprint is already registered); this
+    one stands for a second recording of the same scene with the same obs_ids.
+    """
+    shutil.copytree(src, dst)
+    table = pq.read_table(dst / "observations.parquet")
+    pq.write_table(table, dst / "observations.parquet", compression="none")
+    return dst

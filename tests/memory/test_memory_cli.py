@@ -107,11 +107,19 @@ def test_register_append_and_refusals(tiny_obs, tmp_path, fake_models, capsys):
     wfile.write_text("7")  # the fake encoder's weights: a different seed
     rc, _, err = run(capsys, "register", obs2, "--out", mem_dir, "--append", "--weights", wfile)
     assert rc == 2 and "weights sha256" in err
+    # a byte-identical copy of a registered directory is refused (it would duplicate every vector)
+    rc, out, err = run(capsys, "register", obs2, "--out", mem_dir, "--append")
+    assert rc == 2 and "holds the same observations as" in err and err.count("\n") == 1
+    assert Memory.load(mem_dir).header.count == n
+    # a directory with other observations (here: one row fewer) is appended
+    t = pq.read_table(obs2 / "observations.parquet")
+    pq.write_table(t.slice(0, n - 1), obs2 / "observations.parquet")
     rc, out, err = run(capsys, "register", obs2, "--out", mem_dir, "--append")
     assert rc == 0, err
     mem = Memory.load(mem_dir)
-    assert mem.header.count == 2 * n and mem.header.dtype == "float16"
-    assert len(np.unique(mem.obs_id)) == 2 * n
+    assert mem.header.count == 2 * n - 1 and mem.header.dtype == "float16"
+    assert len(np.unique(mem.obs_id)) == 2 * n - 1
+    assert len({s.fingerprint for s in mem.header.sources}) == 2
     rc, out, err = run(capsys, "register", obs, "--out", mem_dir, "--overwrite")
     assert rc == 0 and Memory.load(mem_dir).header.count == n
 

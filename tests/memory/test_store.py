@@ -7,7 +7,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from memory_helpers import FakeEncoder
+from memory_helpers import FakeEncoder, distinct_copy
 
 from simview import __version__
 from simview.errors import SimViewError
@@ -89,7 +89,7 @@ def test_float16(tiny_obs, tmp_path, fake_models):
 def test_append_keeps_obs_ids_unique(tiny_obs, tmp_path, fake_models):
     scene, obs = tiny_obs
     obs2 = tmp_path / "obs2"
-    shutil.copytree(obs, obs2)  # same scene, same obs_ids 0..n-1
+    distinct_copy(obs, obs2)  # same scene, same obs_ids 0..n-1
     enc = FakeEncoder()
     mem = Memory.build(obs, enc)
     both = mem.append(obs2, enc)
@@ -117,8 +117,7 @@ def test_append_keeps_obs_ids_unique(tiny_obs, tmp_path, fake_models):
 def test_append_refuses_other_encoder_same_dir_other_scene(tiny_obs, tmp_path, fake_models):
     _, obs = tiny_obs
     mem = Memory.build(obs, FakeEncoder())
-    obs2 = tmp_path / "obs2"
-    shutil.copytree(obs, obs2)
+    obs2 = distinct_copy(obs, tmp_path / "obs2")
     with pytest.raises(SimViewError, match="encoder name"):
         mem.append(obs2, FakeEncoder(name="other"))
     with pytest.raises(SimViewError, match="weights"):
