@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from simview.errors import SimViewError
+from simview.images import open_rgb
 
 if TYPE_CHECKING:  # the encoder's type only; torch is imported when an encoder is built
     from simview.models import Encoder
@@ -89,6 +90,10 @@ def build_encoder(spec: str, *, weights: Path | None = None) -> Encoder:
     return _build(spec, weights=weights)
 
 
+#: Images decoded at once by :func:`embed` (a chunk's pixels are held in memory together).
+EMBED_CHUNK = 1024
+
+
 def embed(
     encoder: Encoder,
     images: Sequence[Path | str | np.ndarray],
@@ -99,6 +104,10 @@ def embed(
 ) -> np.ndarray:
     """Embed images with :func:`simview.models.embed_images`.
 
+    Image files are decoded here, :data:`EMBED_CHUNK` at a time, by
+    :func:`simview.images.open_rgb` (size limits and formats of ``docs/security.md``; pixels as
+    stored, no EXIF rotation), so a bad crop is one line naming it.
+
     Args:
         encoder: an ``Encoder``.
         images: image paths or (H, W, 3) uint8 arrays, used as given.
@@ -108,15 +117,31 @@ def embed(
 
     Returns:
         (N, dim) float32, L2-normalised rows.
+
+    Raises:
+        SimViewError: an image file that is missing, unreadable, too large or not an image.
     """
     from simview.models import embed_images
 
     if not len(images):
         return np.zeros((0, int(encoder.dim)), np.float32)
-    out = embed_images(
-        encoder, list(images), batch_size=batch_size, precision=precision, progress=progress
-    )
-    return np.asarray(out, dtype=np.float32)
+    from tqdm import tqdm
+
+    parts = []
+    items = list(images)
+    step = max(1, EMBED_CHUNK // max(batch_size, 1)) * max(batch_size, 1)  # whole batches
+    with tqdm(total=len(items), unit="img", desc="embed", disable=not progress) as bar:
+        for start in range(0, len(items), step):
+            chunk = [
+                im
+                if isinstance(im, np.ndarray)
+                else open_rgb(im, what="image", exif_transpose=False)
+                for im in items[start : start + step]
+            ]
+            out = embed_images(encoder, chunk, batch_size=batch_size, precision=precision)
+            parts.append(np.asarray(out, dtype=np.float32))
+            bar.update(len(chunk))
+    return np.concatenate(parts)
 
 
 def check_unit_rows(x: np.ndarray, what: str) -> None:

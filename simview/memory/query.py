@@ -21,9 +21,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from PIL import Image, UnidentifiedImageError
+import numpy as np
 
 from simview.errors import SimViewError
+from simview.images import open_rgb
 from simview.memory import encoding
 from simview.memory.retrieve import Aggregate, Ranking, retrieve
 from simview.memory.store import Memory
@@ -61,20 +62,25 @@ class QueryAnswer:
 def check_images(images: Sequence[Path | str]) -> list[Path]:
     """Check every query file is a readable image before any work is done.
 
+    Each is decoded by :func:`simview.images.open_rgb` (size limits, formats, 16-bit scaling).
+
     Raises:
         SimViewError: naming the first file that is missing or not a decodable image.
+    """
+    return [path for path, _ in _decode(images)]
+
+
+def _decode(images: Sequence[Path | str]) -> list[tuple[Path, np.ndarray]]:
+    """Each query image's path and its (H, W, 3) uint8 pixels (:func:`simview.images.open_rgb`).
+
+    EXIF orientation is not applied: the pixels are embedded and verified as stored.
     """
     out = []
     for p in images:
         path = Path(p).expanduser()
         if not path.is_file():
             raise SimViewError(f"query image {p} does not exist")
-        try:
-            with Image.open(path) as im:
-                im.load()
-        except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as e:
-            raise SimViewError(f"query file {p} is not a readable image ({e})") from None
-        out.append(path)
+        out.append((path, open_rgb(path, what="query image", exif_transpose=False)))
     return out
 
 
@@ -140,7 +146,8 @@ def answer_queries(
         SimViewError: unreadable images, a mismatching encoder, or (with ``verify``) a memory
             without crop files, before anything is computed.
     """
-    paths = check_images(images)
+    decoded = _decode(images)
+    paths = [p for p, _ in decoded]
     # Keypoint verification is an optional extra (torch + LightGlue): imported only when asked.
     if verify is not None:
         from simview.verify.rerank import check_memory_crops
@@ -151,7 +158,9 @@ def answer_queries(
     else:
         memory.check_encoder(encoder)
     t0 = time.perf_counter()
-    q = encoding.embed(encoder, paths, batch_size=batch_size, precision=precision)
+    q = encoding.embed(
+        encoder, [rgb for _, rgb in decoded], batch_size=batch_size, precision=precision
+    )
     n_take = n_instances
     if verify is not None and n_instances is not None:
         n_take = max(n_instances, verify.top_n)

@@ -18,6 +18,7 @@ import torch
 from PIL import Image
 
 from simview.errors import SimViewError
+from simview.images import open_rgb
 from simview.observe import table as observe_table
 
 log = logging.getLogger(__name__)
@@ -71,7 +72,8 @@ def read_observations(obs_dir: Path) -> list[ObsRow]:
         Rows in table order with absolute crop paths.
 
     Raises:
-        SimViewError: when the table is missing or lacks a needed column.
+        SimViewError: when the table is missing, lacks a needed column or names a crop outside
+            its directory (:func:`simview.observe.table.read_observations`).
     """
     table = observe_table.read_observations(obs_dir, columns=("obs_id", "instance_id", "crop"))
     ids, insts = table.array("obs_id", np.int64).tolist(), table.array("instance_id").tolist()
@@ -130,14 +132,10 @@ def load_crops(rows: list[ObsRow], size: int) -> CropSet:
     index = {iid: k for k, iid in enumerate(ids)}
     images = torch.empty(len(rows), 3, size, size, dtype=torch.uint8)
     for k, r in enumerate(rows):
-        try:
-            with Image.open(r.crop) as f:
-                im = f.convert("RGB")
-            if im.size != (size, size):
-                im = im.resize((size, size), Image.Resampling.BILINEAR)
+        arr = open_rgb(r.crop, what="crop", exif_transpose=False)
+        if arr.shape[:2] != (size, size):
+            im = Image.fromarray(arr).resize((size, size), Image.Resampling.BILINEAR)
             arr = np.asarray(im, dtype=np.uint8)
-        except OSError as e:
-            raise SimViewError(f"cannot read crop {r.crop}: {e}") from None
         images[k] = torch.from_numpy(arr.copy()).permute(2, 0, 1)
     labels = torch.tensor([index[r.instance_id] for r in rows], dtype=torch.int64)
     log.info("loaded %d crops of %d instances at %dx%d", len(rows), len(ids), size, size)
