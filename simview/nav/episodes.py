@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from simview import validate
 from simview.errors import SimViewError
 from simview.io import atomic_write, prepare_out_dir, write_png
 from simview.nav.astar import distance_field
@@ -72,6 +73,9 @@ class EpisodeConfig:
         """Reject impossible settings."""
         if self.per_instance < 1:
             raise SimViewError(f"--per-instance must be >= 1, got {self.per_instance}")
+        validate.non_negative(self.min_distance, "--min-distance (metres)")
+        validate.positive(self.max_distance, "--max-distance (metres)")
+        validate.frame_size(self.image_size, self.image_size, "image size")
         if not 0 <= self.min_distance < self.max_distance:
             raise SimViewError(
                 f"start distances must satisfy 0 <= min < max, got "

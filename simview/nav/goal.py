@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from simview import validate
 from simview.errors import SimViewError
 from simview.memory.store import Memory
 from simview.observe.freespace import FreeSpace
@@ -58,10 +59,9 @@ class GoalConfig:
 
     def __post_init__(self) -> None:
         """Reject impossible settings."""
-        if not self.success_distance > 0:
-            raise SimViewError(f"success distance must be > 0 m, got {self.success_distance}")
-        if not self.camera_height > 0:
-            raise SimViewError(f"camera height must be > 0 m, got {self.camera_height}")
+        validate.positive(self.success_distance, "success distance (metres)")
+        validate.positive(self.camera_height, "camera height (metres)")
+        validate.finite(self.min_visible, "min_visible")
         if self.n_samples < 1 or not 0 < self.min_visible <= 1:
             raise SimViewError("n_samples must be >= 1 and min_visible in (0, 1]")
 

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from simview import validate
 from simview.errors import SimViewError
 from simview.io import atomic_write, prepare_out_dir
 from simview.memory import encoding
@@ -101,6 +102,11 @@ class NavConfig:
             )
         if self.max_fallback < 1:
             raise SimViewError(f"max_fallback must be >= 1, got {self.max_fallback}")
+        validate.non_negative(self.verify_lambda, "--verify-lambda")
+        validate.integer(self.verify_top, "--verify-top", min_value=1)
+        validate.integer(self.verify_views, "--verify-views", min_value=1)
+        validate.integer(self.verify_cap, "--verify-cap", min_value=1)
+        validate.integer(self.batch_size, "--batch-size", min_value=1)
 
     @property
     def label(self) -> str:

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from simview import validate
 from simview.errors import SimViewError
 from simview.observe.crops import CropConfig, crop_square, detect
 from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space
@@ -70,16 +71,15 @@ class ExploreConfig:
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one clear line."""
-        if not self.spacing > 0:
-            raise SimViewError(f"--spacing must be > 0 metres, got {self.spacing}")
-        if not self.camera_height > 0:
-            raise SimViewError(f"--camera-height must be > 0 metres, got {self.camera_height}")
-        if self.headings < 1:
-            raise SimViewError(f"--headings must be >= 1, got {self.headings}")
+        validate.positive(self.spacing, "--spacing (metres)")
+        validate.positive(self.camera_height, "--camera-height (metres)")
+        validate.integer(self.headings, "--headings", min_value=1)
         if not self.pitches:
             raise SimViewError("--pitch needs at least one angle")
-        if any(not -90.0 < p < 90.0 for p in self.pitches):
-            raise SimViewError(f"--pitch angles must be in (-90, 90) degrees, got {self.pitches}")
+        for p in self.pitches:
+            validate.in_range(p, "--pitch", -90, 90, lo_open=True, hi_open=True, unit="degrees")
+        validate.in_range(self.hfov, "--hfov", 0, 180, lo_open=True, hi_open=True, unit="degrees")
+        validate.frame_size(self.width, self.height, "--size")
         if self.max_points is not None and self.max_points < 1:
             raise SimViewError(f"--max-points must be >= 1, got {self.max_points}")
         if self.workers < 1:

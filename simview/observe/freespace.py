@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from simview import validate
 from simview.errors import SimViewError
 from simview.io import atomic_path, atomic_write, write_png
 from simview.render.raycast import Renderer
@@ -62,10 +63,10 @@ class FreeSpaceConfig:
     def __post_init__(self) -> None:
         """Reject impossible robots and grids."""
         for name in ("cell", "robot_height", "step"):
-            if not getattr(self, name) > 0:
-                raise SimViewError(f"free space: {name} must be > 0, got {getattr(self, name)}")
-        if self.robot_radius < 0:
-            raise SimViewError(f"free space: robot_radius must be >= 0, got {self.robot_radius}")
+            validate.positive(getattr(self, name), f"free space: {name}")
+        validate.non_negative(self.robot_radius, "free space: robot_radius")
+        validate.in_range(self.floor_normal_y, "free space: floor_normal_y", 0, 1, lo_open=True)
+        validate.integer(self.max_hits, "free space: max_hits", min_value=1)
         if self.step >= self.robot_height:
             raise SimViewError("free space: step must be lower than robot_height")
 
@@ -192,14 +193,30 @@ class FreeSpace:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> FreeSpace:
-        """Read a map saved by :meth:`save` (a directory or its ``free_space.json``)."""
+        """Read a map saved by :meth:`save` (a directory or its ``free_space.json``).
+
+        Raises:
+            SimViewError: missing files, invalid JSON, missing or non-finite keys, a pickled or
+                non-2-D ``.npy``, or ``rows`` / ``cols`` that disagree with the grid's shape.
+        """
         p = Path(path)
         d = p.parent if p.suffix in (".json", ".npy") else p
         js, npy = d / "free_space.json", d / "free_space.npy"
         if not js.is_file() or not npy.is_file():
             raise SimViewError(f"no free_space.json + free_space.npy in {d}; run `simview explore`")
-        meta = json.loads(js.read_text())
-        grid = np.load(npy, allow_pickle=False).astype(bool)
+        try:
+            meta = json.loads(js.read_text())
+        except (ValueError, OSError) as e:
+            raise SimViewError(f"{js}: not valid JSON ({e})") from None
+        if not isinstance(meta, dict):
+            raise SimViewError(f"{js}: not a JSON object; not a free-space map")
+        try:
+            raw = np.load(npy, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as e:
+            raise SimViewError(f"{npy}: not a readable .npy array ({e})") from None
+        if not isinstance(raw, np.ndarray) or raw.ndim != 2 or raw.dtype.kind not in "biu":
+            shape = getattr(raw, "shape", None)
+            raise SimViewError(f"{npy}: must be a 2-D boolean grid, got {shape} {raw.dtype}")
         keys = (
             "format",
             "origin_x",
@@ -211,12 +228,20 @@ class FreeSpace:
             "free_area_m2",
             "axes",
         )
+        missing = [k for k in ("origin_x", "origin_z", "cell", "floor_y") if k not in meta]
+        if missing:
+            raise SimViewError(f"{js}: lacks {missing}; not a free-space map")
+        for k, n in (("rows", 0), ("cols", 1)):
+            if k in meta and validate.integer(meta[k], f"{js}: {k}") != raw.shape[n]:
+                raise SimViewError(
+                    f"{js}: {k} = {meta[k]} but {npy.name} has shape {raw.shape}; they disagree"
+                )
         return cls(
-            grid=grid,
-            origin_x=float(meta["origin_x"]),
-            origin_z=float(meta["origin_z"]),
-            cell=float(meta["cell"]),
-            floor_y=float(meta["floor_y"]),
+            grid=raw.astype(bool),
+            origin_x=validate.finite(meta["origin_x"], f"{js}: origin_x"),
+            origin_z=validate.finite(meta["origin_z"], f"{js}: origin_z"),
+            cell=validate.positive(meta["cell"], f"{js}: cell"),
+            floor_y=validate.finite(meta["floor_y"], f"{js}: floor_y"),
             meta={k: v for k, v in meta.items() if k not in keys},
         )
 

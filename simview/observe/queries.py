@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from simview import validate
 from simview.errors import SimViewError
 from simview.observe.crops import CropConfig, crop_square, detect, square_box
 from simview.observe.explore import exploration_points
@@ -104,16 +105,21 @@ class QueryConfig:
             ("height_range", self.height_range),
             ("distance_range", self.distance_range),
         ):
+            validate.positive(lo, f"{name} low")
+            validate.positive(hi, f"{name} high")
             if not 0 < lo <= hi:
                 raise SimViewError(f"{name} must satisfy 0 < low <= high, got {(lo, hi)}")
         if not self.hfov_range[1] < 180:
             raise SimViewError("hfov_range must stay below 180 degrees")
+        validate.finite(self.min_visibility, "min_visibility")
         if not 0 <= self.min_visibility <= 1:
             raise SimViewError(f"min_visibility must be in [0, 1], got {self.min_visibility}")
         if self.workers < 1:
             raise SimViewError(f"--workers must be >= 1, got {self.workers}")
-        if not self.spacing > 0:
-            raise SimViewError(f"--spacing must be > 0 metres, got {self.spacing}")
+        validate.positive(self.spacing, "--spacing (metres)")
+        validate.finite(self.offset_deg, "offset_deg")
+        validate.non_negative(self.min_point_distance, "min_point_distance")
+        validate.frame_size(self.size, self.size, "--size")
         Camera(self.size, self.size, self.hfov_range[0])
 
 
