@@ -31,7 +31,7 @@ import numpy as np
 
 from simview import validate
 from simview.errors import SimViewError
-from simview.io import atomic_write, prepare_out_dir, write_png
+from simview.io import StagedDir, atomic_write, write_png
 from simview.nav.astar import distance_field
 from simview.nav.goal import GoalConfig, goal_region, instance_triangles, surface_distance_xz
 from simview.observe.crops import crop_square, square_box
@@ -187,12 +187,30 @@ EPISODE_FILES = (
 )
 
 
-def _prepare(out: Path, overwrite: bool) -> Path:
-    out = Path(out).expanduser().resolve()
-    prepare_out_dir(out, overwrite=overwrite, owned=EPISODE_FILES, marker="episodes.json")
-    (out / "images").mkdir(exist_ok=True)
-    (out / "crops").mkdir(exist_ok=True)
-    return out
+#: Names of the entries an episode directory holds (what ``--overwrite`` replaces).
+EPISODE_ENTRIES = (
+    "episodes.json",
+    "regions.npz",
+    "free_space.npy",
+    "free_space.json",
+    "free_space.png",
+    "images",
+    "crops",
+)
+
+
+def _stage(out: Path, overwrite: bool) -> StagedDir:
+    """The episode directory, staged beside ``out`` and locked (:class:`simview.io.StagedDir`)."""
+    stage = StagedDir(
+        Path(out).expanduser().resolve(),
+        overwrite=overwrite,
+        marker="episodes.json",
+        owned=EPISODE_ENTRIES,
+        what="episode directory",
+    ).open()
+    (stage.tmp / "images").mkdir()
+    (stage.tmp / "crops").mkdir()
+    return stage
 
 
 def make_episodes(
@@ -222,116 +240,130 @@ def make_episodes(
     t0 = time.perf_counter()
     h = load_home(home)
     qrows = _query_rows(Path(queries_dir).resolve()) if queries_dir is not None else None
-    out = _prepare(out_dir, overwrite)
-    scene, fs = h.scene, h.free_space
-    renderer = Renderer(scene)
-    ids = scene.ids_of(list(cfg.categories))
-    if not ids:
-        raise SimViewError(f"scene {scene.name!r} has no instance of {', '.join(cfg.categories)}")
-    regions: dict[str, np.ndarray] = {}
-    episodes: list[dict[str, Any]] = []
-    skipped: list[dict[str, Any]] = []
-    qcfg = QueryConfig(per_instance=cfg.per_instance, seed=cfg.seed, size=cfg.image_size, workers=1)
-    for iid in ids:
-        cat = scene.category_of(iid)
-        region = goal_region(scene, fs, iid, renderer, cfg.goal)
-        regions[str(iid)] = region.astype(np.int32)
-        if len(region) == 0:
-            skipped.append({"instance_id": iid, "category": cat, "reason": "empty goal region"})
-            continue
-        dist = distance_field(fs.grid, [(int(a), int(b)) for a, b in region]) * fs.cell
-        ok = np.isfinite(dist) & (dist >= cfg.min_distance) & (dist <= cfg.max_distance)
-        cand = np.argwhere(ok)
-        if len(cand) == 0:
-            skipped.append({"instance_id": iid, "category": cat, "reason": "no start in range"})
-            continue
-        rng = np.random.default_rng([cfg.seed, iid])
-        pick = cand[rng.choice(len(cand), size=min(cfg.per_instance, len(cand)), replace=False)]
-        yaws = rng.uniform(0.0, 360.0, size=len(pick))
-        if qrows is not None:
-            pool = qrows.get(iid, [])
-            if not pool:
-                skipped.append({"instance_id": iid, "category": cat, "reason": "no query image"})
-                continue
-            sel = rng.choice(len(pool), size=len(pick), replace=len(pool) < len(pick))
-            images: list[tuple[str, str] | tuple[np.ndarray, np.ndarray]] = [
-                pool[int(k)] for k in sel
-            ]
-        else:
-            kept, _, _ = sample_views(scene, iid, fs, h.points, qcfg, renderer)
-            if not kept:
-                skipped.append({"instance_id": iid, "category": cat, "reason": "no goal view"})
-                continue
-            images = [
-                (rgb, crop_square(rgb, square_box(v.bbox)))
-                for v, rgb in (kept[k % len(kept)] for k in range(len(pick)))
-            ]
-        tri = instance_triangles(scene, iid)
-        for (r, c), yaw, (img, crop) in zip(pick.tolist(), yaws.tolist(), images, strict=True):
-            eid = len(episodes)
-            x, z = fs.cell_to_world(r, c)
-            img_rel, crop_rel = f"images/ep_{eid:05d}.png", f"crops/ep_{eid:05d}.png"
-            if isinstance(img, str):
-                shutil.copyfile(img, out / img_rel)
-                shutil.copyfile(str(crop), out / crop_rel)
-            else:
-                write_png(out / img_rel, img)
-                write_png(out / crop_rel, np.asarray(crop))
-            episodes.append(
-                {
-                    "episode_id": eid,
-                    "goal_instance_id": int(iid),
-                    "goal_category": cat,
-                    "start_position": [float(x), float(fs.floor_y), float(z)],
-                    "start_yaw_deg": round(float(yaw), 3),
-                    "goal_image": img_rel,
-                    "goal_crop": crop_rel,
-                    "geodesic_distance": float(dist[r, c]),
-                    "start_distance": float(surface_distance_xz(np.array([[x, z]], float), tri)[0]),
-                }
+    stage = _stage(out_dir, overwrite)
+    out = stage.tmp
+    try:
+        scene, fs = h.scene, h.free_space
+        renderer = Renderer(scene)
+        ids = scene.ids_of(list(cfg.categories))
+        if not ids:
+            raise SimViewError(
+                f"scene {scene.name!r} has no instance of {', '.join(cfg.categories)}"
             )
-    if not episodes:
-        raise SimViewError(
-            f"no episode could be made on {scene.name!r}: {len(skipped)} goal instances skipped "
-            f"({', '.join(sorted({s['reason'] for s in skipped}))})"
+        regions: dict[str, np.ndarray] = {}
+        episodes: list[dict[str, Any]] = []
+        skipped: list[dict[str, Any]] = []
+        qcfg = QueryConfig(
+            per_instance=cfg.per_instance, seed=cfg.seed, size=cfg.image_size, workers=1
         )
-    fs.save(out)
-    starts = np.array([[e["start_position"][0], e["start_position"][2]] for e in episodes])
-    fs.save_png(out / "free_space.png", starts)
-    buf = _npz_bytes(regions)
-    atomic_write(out / "regions.npz", buf)
-    doc: dict[str, Any] = {
-        "format": FORMAT,
-        "scene": scene.name,
-        "scene_dir": str(h.scene_dir),
-        "home": str(Path(home).expanduser().resolve()),
-        "goal_images": str(Path(queries_dir).resolve()) if queries_dir else "rendered",
-        "episodes_total": len(episodes),
-        "goal_instances": len(ids),
-        "skipped": skipped,
-        "config": asdict(cfg),
-        "definitions": {
-            "distance": "horizontal (x-z) distance to the object's triangles projected on "
-            "the floor",
-            "visible": "rays from camera_height to sample points on the object hit it first "
-            "for >= min_visible of them",
-            "goal_region": "free cells within success_distance of the object that see it",
-            "geodesic_distance": "8-connected shortest path (no corner cutting) from the start "
-            "cell to the nearest goal-region cell, metres",
-        },
-        "instances": [
-            {
-                "id": int(i),
-                "category": ins.category,
-                "bounds_min": [float(v) for v in ins.bounds_min],
-                "bounds_max": [float(v) for v in ins.bounds_max],
-            }
-            for i, ins in sorted(scene.instances.items())
-        ],
-        "seconds": round(time.perf_counter() - t0, 3),
-        "episodes": episodes,
-    }
-    atomic_write(out / "episodes.json", json.dumps(doc, indent=1) + "\n")
+        for iid in ids:
+            cat = scene.category_of(iid)
+            region = goal_region(scene, fs, iid, renderer, cfg.goal)
+            regions[str(iid)] = region.astype(np.int32)
+            if len(region) == 0:
+                skipped.append({"instance_id": iid, "category": cat, "reason": "empty goal region"})
+                continue
+            dist = distance_field(fs.grid, [(int(a), int(b)) for a, b in region]) * fs.cell
+            ok = np.isfinite(dist) & (dist >= cfg.min_distance) & (dist <= cfg.max_distance)
+            cand = np.argwhere(ok)
+            if len(cand) == 0:
+                skipped.append({"instance_id": iid, "category": cat, "reason": "no start in range"})
+                continue
+            rng = np.random.default_rng([cfg.seed, iid])
+            pick = cand[rng.choice(len(cand), size=min(cfg.per_instance, len(cand)), replace=False)]
+            yaws = rng.uniform(0.0, 360.0, size=len(pick))
+            if qrows is not None:
+                pool = qrows.get(iid, [])
+                if not pool:
+                    skipped.append(
+                        {"instance_id": iid, "category": cat, "reason": "no query image"}
+                    )
+                    continue
+                sel = rng.choice(len(pool), size=len(pick), replace=len(pool) < len(pick))
+                images: list[tuple[str, str] | tuple[np.ndarray, np.ndarray]] = [
+                    pool[int(k)] for k in sel
+                ]
+            else:
+                kept, _, _ = sample_views(scene, iid, fs, h.points, qcfg, renderer)
+                if not kept:
+                    skipped.append({"instance_id": iid, "category": cat, "reason": "no goal view"})
+                    continue
+                images = [
+                    (rgb, crop_square(rgb, square_box(v.bbox)))
+                    for v, rgb in (kept[k % len(kept)] for k in range(len(pick)))
+                ]
+            tri = instance_triangles(scene, iid)
+            for (r, c), yaw, (img, crop) in zip(pick.tolist(), yaws.tolist(), images, strict=True):
+                eid = len(episodes)
+                x, z = fs.cell_to_world(r, c)
+                img_rel, crop_rel = f"images/ep_{eid:05d}.png", f"crops/ep_{eid:05d}.png"
+                if isinstance(img, str):
+                    shutil.copyfile(img, out / img_rel)
+                    shutil.copyfile(str(crop), out / crop_rel)
+                else:
+                    write_png(out / img_rel, img)
+                    write_png(out / crop_rel, np.asarray(crop))
+                episodes.append(
+                    {
+                        "episode_id": eid,
+                        "goal_instance_id": int(iid),
+                        "goal_category": cat,
+                        "start_position": [float(x), float(fs.floor_y), float(z)],
+                        "start_yaw_deg": round(float(yaw), 3),
+                        "goal_image": img_rel,
+                        "goal_crop": crop_rel,
+                        "geodesic_distance": float(dist[r, c]),
+                        "start_distance": float(
+                            surface_distance_xz(np.array([[x, z]], float), tri)[0]
+                        ),
+                    }
+                )
+        if not episodes:
+            raise SimViewError(
+                f"no episode could be made on {scene.name!r}: {len(skipped)} goal instances skipped "
+                f"({', '.join(sorted({s['reason'] for s in skipped}))})"
+            )
+        fs.save(out)
+        starts = np.array([[e["start_position"][0], e["start_position"][2]] for e in episodes])
+        fs.save_png(out / "free_space.png", starts)
+        buf = _npz_bytes(regions)
+        atomic_write(out / "regions.npz", buf)
+        doc: dict[str, Any] = {
+            "format": FORMAT,
+            "scene": scene.name,
+            "scene_dir": str(h.scene_dir),
+            "home": str(Path(home).expanduser().resolve()),
+            "goal_images": str(Path(queries_dir).resolve()) if queries_dir else "rendered",
+            "episodes_total": len(episodes),
+            "goal_instances": len(ids),
+            "skipped": skipped,
+            "config": asdict(cfg),
+            "definitions": {
+                "distance": "horizontal (x-z) distance to the object's triangles projected on "
+                "the floor",
+                "visible": "rays from camera_height to sample points on the object hit it first "
+                "for >= min_visible of them",
+                "goal_region": "free cells within success_distance of the object that see it",
+                "geodesic_distance": "8-connected shortest path (no corner cutting) from the start "
+                "cell to the nearest goal-region cell, metres",
+            },
+            "instances": [
+                {
+                    "id": int(i),
+                    "category": ins.category,
+                    "bounds_min": [float(v) for v in ins.bounds_min],
+                    "bounds_max": [float(v) for v in ins.bounds_max],
+                }
+                for i, ins in sorted(scene.instances.items())
+            ],
+            "seconds": round(time.perf_counter() - t0, 3),
+            "episodes": episodes,
+        }
+        atomic_write(out / "episodes.json", json.dumps(doc, indent=1) + "\n")
+    except BaseException:
+        stage.abort()
+        raise
+    stage.commit()
     return doc
 
 

@@ -39,7 +39,7 @@ import numpy as np
 
 from simview import validate
 from simview.errors import SimViewError
-from simview.io import atomic_write, prepare_out_dir
+from simview.io import atomic_write, output_lock, prepare_out_dir
 from simview.memory import encoding
 from simview.memory.query import memory_encoder
 from simview.memory.retrieve import retrieve
@@ -388,6 +388,18 @@ def run_navigation(
         raise SimViewError(
             f"{out} already holds a navigation run; pass --overwrite or another --out"
         )
+    # one writer per run directory: the lock is held from the first check to the last write
+    with output_lock(out, "run directory"):
+        return _run_navigation(mem_dirs, ep_dirs, out, cfg, progress)
+
+
+def _run_navigation(
+    mem_dirs: Sequence[Path],
+    ep_dirs: Sequence[Path],
+    out: Path,
+    cfg: NavConfig,
+    progress: Callable[[str], None] | None,
+) -> dict[str, Any]:
     t0 = time.perf_counter()
     homes = [(Memory.load(m), load_episodes(e)) for m, e in zip(mem_dirs, ep_dirs, strict=True)]
     all_recs: list[dict[str, Any]] = []

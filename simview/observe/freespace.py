@@ -214,8 +214,10 @@ class FreeSpace:
             raw = np.load(npy, allow_pickle=False)
         except (ValueError, OSError, EOFError) as e:
             raise SimViewError(f"{npy}: not a readable .npy array ({e})") from None
-        if not isinstance(raw, np.ndarray) or raw.ndim != 2 or raw.dtype.kind not in "biu":
-            shape = getattr(raw, "shape", None)
+        if not isinstance(raw, np.ndarray):
+            raise SimViewError(f"{npy}: not a single .npy array; not a free-space map")
+        if raw.ndim != 2 or raw.dtype.kind not in "biu":
+            shape = raw.shape
             raise SimViewError(f"{npy}: must be a 2-D boolean grid, got {shape} {raw.dtype}")
         keys = (
             "format",
