@@ -3,6 +3,7 @@ prepare_out_dir creates, checks and clears output directories."""
 
 from __future__ import annotations
 
+import json
 import os
 
 import numpy as np
@@ -85,3 +86,64 @@ def test_write_png_round_trip(tmp_path):
     with Image.open(p) as im:
         np.testing.assert_array_equal(np.asarray(im), img)
     assert sorted(x.name for x in tmp_path.iterdir()) == ["a.png"]
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid  # exited and reaped: no such process now
+
+
+def test_stale_temporaries_of_dead_runs_are_removed(tmp_path):
+    from simview.io import StagedDir, remove_stale_temps
+
+    dead = _dead_pid()
+    target = tmp_path / "out.json"
+    stale_file = tmp_path / f".out.json.{dead}.abcd1234.tmp"
+    stale_file.write_text("half")
+    stale_dir = tmp_path / f".out.json.tmp-{dead}-0a1b2c3d"
+    stale_dir.mkdir()
+    live = tmp_path / f".out.json.{os.getpid()}.abcd1234.tmp"
+    live.write_text("mine")
+    other = tmp_path / ".out.json.notes.txt"
+    other.write_text("not a temporary")
+    write_json(target, {"a": 1})  # a writer cleans its own target's dead temporaries first
+    assert not stale_file.exists() and not stale_dir.exists()
+    assert live.exists() and other.exists() and json.loads(target.read_text()) == {"a": 1}
+    # a staged directory does the same for its target
+    d = tmp_path / "run"
+    (tmp_path / f".run.tmp-{dead}-0a1b2c3d").mkdir()
+    with StagedDir(d, marker="done") as tmp:
+        (tmp / "done").write_text("1")
+    assert sorted(p.name for p in tmp_path.glob(".run*")) == []
+    assert remove_stale_temps(target) == []
+
+
+def test_staged_dir_replaces_only_when_complete_and_locks(tmp_path):
+    from simview.io import StagedDir, lock_path, output_lock
+
+    out = tmp_path / "out"
+    with StagedDir(out, marker="done") as tmp:
+        (tmp / "done").write_text("old")
+    with pytest.raises(RuntimeError), StagedDir(out, overwrite=True, marker="done") as tmp:
+        (tmp / "done").write_text("new")
+        raise RuntimeError("killed half-way")
+    assert (out / "done").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    with pytest.raises(SimViewError, match="not empty"):
+        StagedDir(out, marker="done").open()
+    with output_lock(out):  # the same process may nest its own lock
+        with StagedDir(out, overwrite=True, marker="done") as tmp:
+            (tmp / "done").write_text("new")
+        assert lock_path(out).exists()
+    assert (out / "done").read_text() == "new" and not lock_path(out).exists()
+    lock_path(out).write_text(f"{_dead_pid()}\n")  # stale: taken over
+    with output_lock(out):
+        pass
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "thesis.tex").write_text("x")
+    with pytest.raises(SimViewError, match="refusing to overwrite"):
+        StagedDir(tmp_path / "mine", overwrite=True, marker="done").open()

@@ -292,6 +292,8 @@ def load_memory_dir(mem_dir: Path | str, *, mmap: bool = True) -> MemoryContents
     crop = np.asarray(obs["crop"].to_pylist(), dtype=object)
     roots = [os.path.normpath(s.path) + os.sep for s in header.sources]
     for r, (c, si) in enumerate(zip(crop.tolist(), source.tolist(), strict=True)):
+        if c == "":
+            continue  # a memory made without crop files (it cannot be verified)
         if not os.path.isabs(c) or not os.path.normpath(c).startswith(roots[si]):
             raise SimViewError(
                 f"{op}: row {r} crop {c!r} is not inside its source {header.sources[si].path}"

@@ -320,8 +320,8 @@ def make_episodes(
                 )
         if not episodes:
             raise SimViewError(
-                f"no episode could be made on {scene.name!r}: {len(skipped)} goal instances skipped "
-                f"({', '.join(sorted({s['reason'] for s in skipped}))})"
+                f"no episode could be made on {scene.name!r}: {len(skipped)} goal instances "
+                f"skipped ({', '.join(sorted({s['reason'] for s in skipped}))})"
             )
         fs.save(out)
         starts = np.array([[e["start_position"][0], e["start_position"][2]] for e in episodes])
