@@ -29,7 +29,7 @@ from torch import nn
 from tqdm import tqdm
 
 from simview.errors import SimViewError
-from simview.io import atomic_path, atomic_write, prepare_out_dir
+from simview.io import atomic_path, atomic_write, output_lock, prepare_out_dir
 from simview.models import FINETUNE_FORMAT, Encoder, build_encoder
 from simview.train.augment import BatchAugment
 from simview.train.cache import FeatureBank, build_bank
@@ -185,183 +185,192 @@ def finetune(
             an unknown freeze point, or a non-finite loss.
     """
     obs_dir, run_dir = Path(obs_dir), Path(run_dir)
-    prepare_out_dir(run_dir, reuse=True, what="run directory")
-    ckpt_path, export_path = run_dir / "checkpoint.pt", run_dir / "simview.pt"
-    metrics_path = run_dir / "metrics.jsonl"
-    state: dict[str, Any] | None = None
-    if ckpt_path.exists():
-        if not resume:
-            raise SimViewError(
-                f"{run_dir} already holds a fine-tuning checkpoint; pass --resume to continue "
-                "it or choose a new --out"
-            )
-        state = _read_checkpoint(ckpt_path)
-        diff = _config_diff(state["config"], cfg.to_dict())
-        if diff:
-            raise SimViewError(
-                f"cannot resume {ckpt_path}: its config differs in {', '.join(diff)}; "
-                "resume with the same options or choose a new --out"
-            )
-    elif resume:
-        log.warning("nothing to resume in %s; starting a new run", run_dir)
-
-    device = resolve_device(cfg.device)
-    amp = resolve_autocast(cfg.precision, device)
-    channels_last = cfg.channels_last
-    torch.manual_seed(cfg.seed)
-    g = torch.Generator().manual_seed(cfg.seed)
-
+    # the observations are read first: a bad input is refused before anything is written
     rows = subsample(read_observations(obs_dir), cfg.max_per_instance, cfg.seed)
-    if encoder is None:
-        encoder = build_encoder(cfg.encoder, weights=cfg.weights)
-    size = int(encoder.preprocess.crop)
-    crops = load_crops(rows, size)
-    point = _freeze_point(cfg, encoder)
-    frozen, trainable = encoder.split(point)
-    _check_shared(encoder, (frozen, trainable))
-    model = SimViewModel(
-        frozen,
-        trainable,
-        feature_dim=int(encoder.dim),
-        arch=str(encoder.arch),
-        num_classes=crops.num_classes if get_preset(cfg.preset).classifier else 0,
-        extras=encoder.extras,
-    ).to(device)
-    if channels_last:
-        model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
-    params = model.trainable_parameters()
-    if not params:
-        raise SimViewError(f"--freeze-until {point} leaves nothing to train")
-    opt = torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, _cosine(cfg.epochs))
-    start = 0
-    if state is not None:
-        try:
-            model.load_state_dict(state["model"])
-            opt.load_state_dict(state["optimizer"])
-            sched.load_state_dict(state["scheduler"])
-            _set_rng_state(g, state["rng"])
-        except (RuntimeError, ValueError, KeyError, TypeError) as e:
-            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            raise SimViewError(
-                f"cannot resume {ckpt_path}: it does not fit this model ({first}); "
-                "choose a new --out"
-            ) from None
-        start = int(state["epoch"])
-        log.info("resuming %s after epoch %d", run_dir, start)
-        kept = []
-        if metrics_path.exists():
-            for line in metrics_path.read_text().splitlines():
-                if line.strip() and json.loads(line)["epoch"] <= start:
-                    kept.append(line + "\n")
-        atomic_write(metrics_path, "".join(kept))
-    elif metrics_path.exists():
-        metrics_path.unlink()
+    prepare_out_dir(run_dir, reuse=True, what="run directory")
+    lock = output_lock(run_dir, "run directory").acquire()
+    try:
+        ckpt_path, export_path = run_dir / "checkpoint.pt", run_dir / "simview.pt"
+        metrics_path = run_dir / "metrics.jsonl"
+        state: dict[str, Any] | None = None
+        if ckpt_path.exists():
+            if not resume:
+                raise SimViewError(
+                    f"{run_dir} already holds a fine-tuning checkpoint; pass --resume to continue "
+                    "it or choose a new --out"
+                )
+            state = _read_checkpoint(ckpt_path)
+            diff = _config_diff(state["config"], cfg.to_dict())
+            if diff:
+                raise SimViewError(
+                    f"cannot resume {ckpt_path}: its config differs in {', '.join(diff)}; "
+                    "resume with the same options or choose a new --out"
+                )
+        elif resume:
+            log.warning("nothing to resume in %s; starting a new run", run_dir)
 
-    aug_cfg = type(cfg.augment)(**{**cfg.augment.__dict__, "size": size})
-    augment = BatchAugment(aug_cfg, tuple(encoder.preprocess.mean), tuple(encoder.preprocess.std))
-    n_frozen = sum(p.numel() for p in model.frozen.parameters())
-    n_train = sum(p.numel() for p in params)
-    log.info(
-        "fine-tuning %s preset %s (freeze until %s): %d crops, %d instances, %d trained / %d "
-        "frozen parameters, %s, amp=%s",
-        cfg.encoder,
-        cfg.preset,
-        point,
-        len(crops),
-        crops.num_classes,
-        n_train,
-        n_frozen,
-        device,
-        amp,
-    )
+        device = resolve_device(cfg.device)
+        amp = resolve_autocast(cfg.precision, device)
+        channels_last = cfg.channels_last
+        torch.manual_seed(cfg.seed)
+        g = torch.Generator().manual_seed(cfg.seed)
 
-    bank: FeatureBank | None = None
-    bank_seconds = 0.0
-    if cfg.use_cache and start < cfg.epochs:
-        t0 = time.perf_counter()
-        bank = build_bank(
-            crops.images,
-            model.frozen,
-            augment,
-            size=cfg.bank_size,
-            g=torch.Generator().manual_seed(cfg.seed + 1),
-            device=device,
-            autocast_dtype=amp,
-            channels_last=channels_last,
-            progress=cfg.progress,
+        if encoder is None:
+            encoder = build_encoder(cfg.encoder, weights=cfg.weights)
+        size = int(encoder.preprocess.crop)
+        crops = load_crops(rows, size)
+        point = _freeze_point(cfg, encoder)
+        frozen, trainable = encoder.split(point)
+        _check_shared(encoder, (frozen, trainable))
+        model = SimViewModel(
+            frozen,
+            trainable,
+            feature_dim=int(encoder.dim),
+            arch=str(encoder.arch),
+            num_classes=crops.num_classes if get_preset(cfg.preset).classifier else 0,
+            extras=encoder.extras,
+        ).to(device)
+        if channels_last:
+            model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+        params = model.trainable_parameters()
+        if not params:
+            raise SimViewError(f"--freeze-until {point} leaves nothing to train")
+        opt = torch.optim.SGD(
+            params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay
         )
-        bank_seconds = time.perf_counter() - t0
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, _cosine(cfg.epochs))
+        start = 0
+        if state is not None:
+            try:
+                model.load_state_dict(state["model"])
+                opt.load_state_dict(state["optimizer"])
+                sched.load_state_dict(state["scheduler"])
+                _set_rng_state(g, state["rng"])
+            except (RuntimeError, ValueError, KeyError, TypeError) as e:
+                first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                raise SimViewError(
+                    f"cannot resume {ckpt_path}: it does not fit this model ({first}); "
+                    "choose a new --out"
+                ) from None
+            start = int(state["epoch"])
+            log.info("resuming %s after epoch %d", run_dir, start)
+            kept = []
+            if metrics_path.exists():
+                for line in metrics_path.read_text().splitlines():
+                    if line.strip() and json.loads(line)["epoch"] <= start:
+                        kept.append(line + "\n")
+            atomic_write(metrics_path, "".join(kept))
+        elif metrics_path.exists():
+            metrics_path.unlink()
 
-    sampler = PairSampler(crops.labels, cfg.batch_size, cfg.pairs)
-    task = SimViewTask(model)
-    epoch_seconds: list[float] = []
-    t_run = time.perf_counter()
-    for epoch in range(start, cfg.epochs):
-        t0 = time.perf_counter()
-        terms = _train_epoch(
-            epoch,
-            cfg,
-            model,
-            task,
-            opt,
-            sampler,
-            crops,
-            augment,
-            bank,
-            g,
+        aug_cfg = type(cfg.augment)(**{**cfg.augment.__dict__, "size": size})
+        augment = BatchAugment(
+            aug_cfg, tuple(encoder.preprocess.mean), tuple(encoder.preprocess.std)
+        )
+        n_frozen = sum(p.numel() for p in model.frozen.parameters())
+        n_train = sum(p.numel() for p in params)
+        log.info(
+            "fine-tuning %s preset %s (freeze until %s): %d crops, %d instances, %d trained / %d "
+            "frozen parameters, %s, amp=%s",
+            cfg.encoder,
+            cfg.preset,
+            point,
+            len(crops),
+            crops.num_classes,
+            n_train,
+            n_frozen,
             device,
             amp,
-            channels_last,
         )
-        seconds = time.perf_counter() - t0
-        epoch_seconds.append(seconds)
-        lr = opt.param_groups[0]["lr"]
-        sched.step()
-        row: dict[str, Any] = {
-            "epoch": epoch + 1,
-            "step": (epoch + 1) * sampler.steps_per_epoch(),
-            **terms,
-            "lr": lr,
-            "seconds": round(seconds, 4),
-        }
-        with open(metrics_path, "a") as f:
-            f.write(json.dumps(row) + "\n")
-        checkpoint = {
-            "format": CHECKPOINT_FORMAT,
-            "epoch": epoch + 1,
-            "model": model.state_dict(),
-            "optimizer": opt.state_dict(),
-            "scheduler": sched.state_dict(),
-            "rng": _rng_state(g),
+
+        bank: FeatureBank | None = None
+        bank_seconds = 0.0
+        if cfg.use_cache and start < cfg.epochs:
+            t0 = time.perf_counter()
+            bank = build_bank(
+                crops.images,
+                model.frozen,
+                augment,
+                size=cfg.bank_size,
+                g=torch.Generator().manual_seed(cfg.seed + 1),
+                device=device,
+                autocast_dtype=amp,
+                channels_last=channels_last,
+                progress=cfg.progress,
+            )
+            bank_seconds = time.perf_counter() - t0
+
+        sampler = PairSampler(crops.labels, cfg.batch_size, cfg.pairs)
+        task = SimViewTask(model)
+        epoch_seconds: list[float] = []
+        t_run = time.perf_counter()
+        for epoch in range(start, cfg.epochs):
+            t0 = time.perf_counter()
+            terms = _train_epoch(
+                epoch,
+                cfg,
+                model,
+                task,
+                opt,
+                sampler,
+                crops,
+                augment,
+                bank,
+                g,
+                device,
+                amp,
+                channels_last,
+            )
+            seconds = time.perf_counter() - t0
+            epoch_seconds.append(seconds)
+            lr = opt.param_groups[0]["lr"]
+            sched.step()
+            row: dict[str, Any] = {
+                "epoch": epoch + 1,
+                "step": (epoch + 1) * sampler.steps_per_epoch(),
+                **terms,
+                "lr": lr,
+                "seconds": round(seconds, 4),
+            }
+            with open(metrics_path, "a") as f:
+                f.write(json.dumps(row) + "\n")
+            checkpoint = {
+                "format": CHECKPOINT_FORMAT,
+                "epoch": epoch + 1,
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "scheduler": sched.state_dict(),
+                "rng": _rng_state(g),
+                "config": cfg.to_dict(),
+            }
+            with atomic_path(ckpt_path) as tmp:
+                torch.save(checkpoint, tmp)
+            log.info("epoch %d/%d %s", epoch + 1, cfg.epochs, row)
+            if on_epoch_end is not None:
+                on_epoch_end(epoch + 1)
+
+        _export(export_path, cfg, encoder, model, crops)
+        summary: dict[str, Any] = {
+            "obs_dir": str(obs_dir),
+            "crops": len(crops),
+            "instances": crops.num_classes,
+            "freeze_until": point,
+            "cached": bank is not None,
+            "trained_params": n_train,
+            "frozen_params": n_frozen,
+            "bank_seconds": round(bank_seconds, 3),
+            "bank_bytes": bank.nbytes() if bank is not None else 0,
+            "epoch_seconds": [round(s, 4) for s in epoch_seconds],
+            "seconds": round(time.perf_counter() - t_run + bank_seconds, 3),
+            "device": str(device),
+            "autocast": str(amp),
+            "channels_last": channels_last,
             "config": cfg.to_dict(),
         }
-        with atomic_path(ckpt_path) as tmp:
-            torch.save(checkpoint, tmp)
-        log.info("epoch %d/%d %s", epoch + 1, cfg.epochs, row)
-        if on_epoch_end is not None:
-            on_epoch_end(epoch + 1)
-
-    _export(export_path, cfg, encoder, model, crops)
-    summary: dict[str, Any] = {
-        "obs_dir": str(obs_dir),
-        "crops": len(crops),
-        "instances": crops.num_classes,
-        "freeze_until": point,
-        "cached": bank is not None,
-        "trained_params": n_train,
-        "frozen_params": n_frozen,
-        "bank_seconds": round(bank_seconds, 3),
-        "bank_bytes": bank.nbytes() if bank is not None else 0,
-        "epoch_seconds": [round(s, 4) for s in epoch_seconds],
-        "seconds": round(time.perf_counter() - t_run + bank_seconds, 3),
-        "device": str(device),
-        "autocast": str(amp),
-        "channels_last": channels_last,
-        "config": cfg.to_dict(),
-    }
-    atomic_write(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
-    return export_path
+        atomic_write(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+        return export_path
+    finally:
+        lock.release()
 
 
 def _train_epoch(

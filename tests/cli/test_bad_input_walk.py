@@ -1,0 +1,92 @@
+"""Every subcommand, given a bad input, exits 2 with one stderr line and no traceback.
+
+The walk is over the parser itself: a subcommand added without a case here fails
+``test_every_subcommand_has_a_case``. Two bad inputs per command: a path that does not exist, and
+a file of garbage where the command expects its input (a directory, a scene, a table, an image).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from simview.cli.main import build_parser
+
+#: command -> argv with {bad} for the bad input, {file} for a garbage file (for commands whose
+#: only input is where they write) and {out} for a fresh output path.
+CASES: dict[str, list[str]] = {
+    "scene generate": ["scene", "generate", "--seed", "0", "--out", "{file}/home"],
+    "scene info": ["scene", "info", "{bad}"],
+    "scene render": [
+        "scene",
+        "render",
+        "{bad}",
+        "--position",
+        "0,1,0",
+        "--yaw",
+        "0",
+        "--out",
+        "{out}.png",
+    ],
+    "scene import scannet": ["scene", "import", "scannet", "{bad}", "--out", "{out}"],
+    "explore": ["explore", "{bad}", "--out", "{out}"],
+    "queries": ["queries", "{bad}", "--out", "{out}"],
+    "weights list": ["weights", "list"],  # bad input: $SIMVIEW_WEIGHTS
+    "register": ["register", "{bad}", "--out", "{out}"],
+    "query": ["query", "{bad}", "{bad}"],
+    "finetune": ["finetune", "{bad}", "--out", "{out}"],
+    "evaluate": ["evaluate", "--homes", "{bad}", "--out", "{out}"],
+    "demo": ["demo", "--out", "{file}"],
+    "import miro": ["import", "miro", "{bad}", "--out", "{out}"],
+    "import objectpi": ["import", "objectpi", "{bad}", "--out", "{out}"],
+    "observe-frames": ["observe-frames", "{bad}", "--scene", "{bad}", "--out", "{out}"],
+    "episodes": ["episodes", "{bad}", "--out", "{out}"],
+    "navigate": ["navigate", "{bad}", "--episodes", "{bad}", "--out", "{out}"],
+}
+
+
+def _leaf_commands(p: argparse.ArgumentParser, prefix: tuple[str, ...] = ()) -> list[str]:
+    subs = [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        return [" ".join(prefix)]
+    return [c for name, sp in subs[0].choices.items() for c in _leaf_commands(sp, (*prefix, name))]
+
+
+def test_every_subcommand_has_a_case() -> None:
+    assert sorted(_leaf_commands(build_parser())) == sorted(CASES)
+
+
+def _garbage(path: Path) -> Path:
+    path.write_bytes(b"\x89PNG\r\n\x1a\n not really\x00\xff" * 7)
+    return path
+
+
+@pytest.mark.parametrize("kind", ["missing", "garbage"])
+@pytest.mark.parametrize("command", sorted(CASES))
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, command: str, kind: str) -> None:
+    bad = tmp_path / "nothing-here" if kind == "missing" else _garbage(tmp_path / "garbage.bin")
+    file = _garbage(tmp_path / "not-a-directory")
+    argv = [a.format(bad=bad, file=file, out=tmp_path / "out") for a in CASES[command]]
+    env = {**os.environ, "SIMVIEW_MALLOC_TUNING": "0"}
+    if command == "weights list":
+        env["SIMVIEW_WEIGHTS"] = str(_garbage(tmp_path / "weights-file"))
+    before = set(tmp_path.rglob("*"))
+    out = subprocess.run(
+        [sys.executable, "-m", "simview", *argv],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+    )
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
+    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr[-2000:]
+    assert "error" in lines[0]
+    # nothing half-written: a failed command leaves no new files behind (hidden temps included)
+    assert set(tmp_path.rglob("*")) == before
