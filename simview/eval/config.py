@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from simview.errors import SimViewError
+from simview.validate import frame_size, positive
 
 __all__ = [
     "DEMO_BUDGETS",
@@ -262,8 +263,8 @@ class EvalConfig:
             )
         if self.finetune.runs is not None and self.finetune.runs < 1:
             raise SimViewError(f"finetune-runs must be >= 1, got {self.finetune.runs}")
-        if not self.explore.spacing > 0:
-            raise SimViewError(f"explore spacing must be > 0, got {self.explore.spacing}")
+        positive(self.explore.spacing, "explore spacing")
+        frame_size(*self.explore.size, "exploration frame size")
         for lst, what in ((self.encoders, "--encoders"), (self.finetune.backbones, "--backbones")):
             seen: set[str] = set()
             for e in lst or ():

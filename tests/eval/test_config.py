@@ -106,3 +106,9 @@ def test_paper_settings_and_differences():
     assert re.search(r"K = 10", " ".join(protocol_lines(demo_config())))
     on = demo_config(verify={"enabled": True}, nav={"enabled": True})
     assert len(protocol_lines(on)) == len(protocol_lines(demo_config())) + 3
+
+
+@pytest.mark.parametrize("spacing", [float("inf"), float("nan"), 0.0, -1.0])
+def test_non_finite_or_non_positive_spacing_is_refused(spacing):
+    with pytest.raises(SimViewError, match="spacing"):
+        EvalConfig().replace(explore={"spacing": spacing})

@@ -93,3 +93,30 @@ def test_format_parse_round_trip(tmp_path_factory: pytest.TempPathFactory, rows:
 
 
 # --------------------------------------------------------------------------- colour decoding
+
+
+_line = st.one_of(
+    st.text(max_size=40),
+    st.builds(
+        lambda i, c, cat, r: f"{i},{c},{cat},{r}",
+        st.one_of(st.integers(-5, 10**12), st.text(max_size=4)),
+        st.one_of(st.text("0123456789abcdefABCDEFxyz", max_size=8)),
+        st.one_of(st.text(max_size=8), st.just('"chair"'), st.just('"a,b"'), st.just('"')),
+        st.one_of(st.integers(-3, 99), st.text(max_size=3)),
+    ),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(_line, max_size=6), st.booleans(), st.binary(max_size=8))
+def test_any_text_parses_or_is_refused(tmp_path_factory, lines, header, junk):
+    p = tmp_path_factory.mktemp("txt") / "x.semantic.txt"
+    body = "\n".join((["HM3D Semantic Annotations"] if header else []) + lines)
+    p.write_bytes(body.encode("utf-8", "surrogatepass") + junk)
+    try:
+        entries = semantic_txt.parse_semantic_txt(p)
+    except SimViewError as e:
+        assert "\n" not in str(e)
+        return
+    for e in entries:
+        assert e.id >= 1 and len(e.color) == 6
