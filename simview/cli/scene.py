@@ -52,7 +52,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     r.add_argument("--out", type=Path, required=True, help="RGB image path (.png)")
     r.add_argument("--depth", type=Path, default=None, help="16-bit PNG of z-depth in millimetres")
     r.add_argument("--instances", type=Path, default=None, help="PNG of instance colours")
-    r.add_argument("--no-shading", action="store_true", help="albedo only, no Lambert shading")
+    r.add_argument(
+        "--lighting",
+        choices=("rooms", "directional", "none"),  # simview.render.LIGHTING_MODES
+        default="rooms",
+        help="ceiling lights with shadows (default), one directional light, or albedo only",
+    )
+    r.add_argument("--no-shading", action="store_true", help="albedo only (= --lighting none)")
+    r.add_argument(
+        "--photo-seed",
+        type=int,
+        default=None,
+        help="vary exposure and white balance as a photographed frame, seeded by this number",
+    )
     r.add_argument("--up", choices=("y", "z"), default="y", help="up axis of the files (HM3D: z)")
     r.add_argument("--no-check", action="store_true", help="skip the inside-geometry check")
     r.set_defaults(func=_render)
@@ -112,7 +124,7 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
-    from simview.render import Camera, Pose, Renderer
+    from simview.render import Camera, PhotoVariation, Pose, Renderer
     from simview.render.images import bad_pixel_share, depth_mm, instance_colors, save_png
     from simview.scene.hm3d_io import load_scene
 
@@ -129,7 +141,9 @@ def _render(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene, up=args.up)
     pose = Pose.from_yaw_pitch(args.position, args.yaw, args.pitch)
     _check_inside_bounds(scene, pose)
-    frame = Renderer(scene, shading=not args.no_shading).render(cam, pose)
+    photo = PhotoVariation() if args.photo_seed is not None else None
+    lighting = "none" if args.no_shading else args.lighting
+    frame = Renderer(scene, lighting=lighting, photo=photo).render(cam, pose, seed=args.photo_seed)
     if not args.no_check:
         share = bad_pixel_share(scene, cam, pose, frame, NEAR_M)
         if share > MAX_BAD_SHARE:

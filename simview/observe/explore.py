@@ -29,6 +29,7 @@ from simview.observe.crops import CropConfig, crop_square, detect
 from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space
 from simview.observe.table import ObservationRecord, ObservationWriter, instances_json, write_png
 from simview.render.camera import Camera, Pose
+from simview.render.lighting import LIGHTING_MODES, PhotoVariation
 from simview.render.raycast import Renderer
 from simview.scene.types import GOAL_CATEGORIES, Scene
 
@@ -51,6 +52,10 @@ class ExploreConfig:
         seed: seed of that subset.
         workers: worker processes (each with its own renderer); 1 renders in-process.
         compress_level: PNG compression level for crops.
+        lighting: the renderer's lighting mode (:data:`simview.render.LIGHTING_MODES`; default
+            ceiling lights with shadows).
+        photo_variation: vary exposure and white balance per frame (seeded by the frame id and
+            ``seed``; ranges in :class:`simview.render.PhotoVariation`).
         free_space: robot / grid parameters.
         crops: crop filters.
     """
@@ -66,11 +71,17 @@ class ExploreConfig:
     seed: int = 0
     workers: int = 2
     compress_level: int = 1
+    lighting: str = "rooms"
+    photo_variation: bool = True
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
     crops: CropConfig = field(default_factory=CropConfig)
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one clear line."""
+        if self.lighting not in LIGHTING_MODES:
+            raise SimViewError(
+                f"lighting must be one of {', '.join(LIGHTING_MODES)}, got {self.lighting!r}"
+            )
         validate.positive(self.spacing, "--spacing (metres)")
         validate.positive(self.camera_height, "--camera-height (metres)")
         validate.integer(self.headings, "--headings", min_value=1)
@@ -189,7 +200,8 @@ _W: dict[str, object] = {}
 
 
 def _init_worker(scene: Scene, cfg: ExploreConfig, out_dir: Path) -> None:
-    _W["renderer"] = Renderer(scene)
+    photo = PhotoVariation() if cfg.photo_variation else None
+    _W["renderer"] = Renderer(scene, lighting=cfg.lighting, photo=photo)
     _W["cats"] = {i: ins.category for i, ins in scene.instances.items()}
     _W["cfg"] = cfg
     _W["cam"] = Camera(cfg.width, cfg.height, cfg.hfov)
@@ -203,7 +215,7 @@ def _do_frame(task: FrameTask) -> list[ObservationRecord]:
     out_dir = _W["dir"]
     assert isinstance(r, Renderer) and isinstance(cfg, ExploreConfig) and isinstance(cam, Camera)
     assert isinstance(out_dir, Path)
-    frame = r.render(cam, task.pose)
+    frame = r.render(cam, task.pose, seed=(cfg.seed, task.frame_id))
     recs = []
     for det in detect(frame.instance, _W["cats"], cfg.crops):  # type: ignore[arg-type]
         rel = f"crops/{task.frame_id:06d}_{det.instance_id}.png"

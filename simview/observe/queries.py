@@ -45,6 +45,7 @@ from simview.observe.table import (
     write_png,
 )
 from simview.render.camera import Camera, Pose
+from simview.render.lighting import LIGHTING_MODES, PhotoVariation
 from simview.render.raycast import Renderer
 from simview.scene.types import GOAL_CATEGORIES, Scene
 
@@ -72,6 +73,9 @@ class QueryConfig:
         categories: categories that get queries.
         workers: worker processes (1 = in-process).
         compress_level: PNG compression level.
+        lighting: the renderer's lighting mode for goal images (as for observations).
+        photo_variation: vary exposure and white balance per goal image (seeded by ``seed``,
+            the instance id and the attempt).
         spacing: exploration grid spacing used when no observation table gives the points.
         free_space: robot / grid parameters (when the map is computed here).
         crops: crop filters (as for observations).
@@ -90,12 +94,18 @@ class QueryConfig:
     categories: tuple[str, ...] = GOAL_CATEGORIES
     workers: int = 2
     compress_level: int = 1
+    lighting: str = "rooms"
+    photo_variation: bool = True
     spacing: float = 0.30
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
     crops: CropConfig = field(default_factory=CropConfig)
 
     def __post_init__(self) -> None:
         """Reject impossible settings."""
+        if self.lighting not in LIGHTING_MODES:
+            raise SimViewError(
+                f"lighting must be one of {', '.join(LIGHTING_MODES)}, got {self.lighting!r}"
+            )
         if self.per_instance < 1:
             raise SimViewError(f"--per-instance must be >= 1, got {self.per_instance}")
         if self.max_attempts < self.per_instance:
@@ -181,7 +191,15 @@ _W: dict[str, object] = {}
 def _init_worker(
     scene: Scene, fs: FreeSpace, points: np.ndarray, cfg: QueryConfig, out_dir: Path
 ) -> None:
-    _W.update(renderer=Renderer(scene), scene=scene, fs=fs, points=points, cfg=cfg, dir=out_dir)
+    _W.update(
+        renderer=query_renderer(scene, cfg), scene=scene, fs=fs, points=points, cfg=cfg, dir=out_dir
+    )
+
+
+def query_renderer(scene: Scene, cfg: QueryConfig) -> Renderer:
+    """The renderer of goal images: ``cfg``'s lighting and camera variation."""
+    photo = PhotoVariation() if cfg.photo_variation else None
+    return Renderer(scene, lighting=cfg.lighting, photo=photo)
 
 
 def sample_views(
@@ -200,13 +218,14 @@ def sample_views(
         fs: free-space map.
         points: (N, 2) exploration points (x, z).
         cfg: sampling parameters.
-        renderer: a :class:`~simview.render.Renderer` of ``scene`` to reuse.
+        renderer: a :class:`~simview.render.Renderer` of ``scene`` to reuse (default
+            :func:`query_renderer`).
 
     Returns:
         ([(view, rgb (size, size, 3) uint8)], attempts made, rejections by reason — see
         :data:`REJECT_REASONS`).
     """
-    full = renderer if isinstance(renderer, Renderer) else Renderer(scene)
+    full = renderer if isinstance(renderer, Renderer) else query_renderer(scene, cfg)
     alone = Renderer(subscene(scene, instance_id), shading=False)
     cats = {i: ins.category for i, ins in scene.instances.items()}
     rng = np.random.default_rng([cfg.seed, instance_id])
@@ -236,8 +255,8 @@ def sample_views(
         pitch = max(-89.0, min(89.0, pitch + dpitch))
         pose = Pose.from_yaw_pitch(pos, yaw + dyaw, pitch)
         cam = Camera(cfg.size, cfg.size, hfov)
-        frame = full.render(cam, pose)
-        dets = detect(frame.instance, cats, cfg.crops, only=instance_id)
+        # colour (the costly part when lit) only for views that are kept
+        dets = detect(full.render_ids(cam, pose), cats, cfg.crops, only=instance_id)
         if not dets:
             rejected["too_small"] += 1
             continue
@@ -258,7 +277,7 @@ def sample_views(
             float(vis),
             attempts,
         )
-        kept.append((view, frame.rgb))
+        kept.append((view, full.render(cam, pose, seed=(cfg.seed, instance_id, attempts)).rgb))
     return kept, attempts, rejected
 
 

@@ -1,6 +1,19 @@
-"""Pinhole cameras, poses and ray casting → RGB, depth, instance ids."""
+"""Pinhole cameras, poses and ray casting → RGB (lit), depth, instance ids."""
 
 from simview.render.camera import Camera, Pose, matrix_to_quat, quat_to_matrix
+from simview.render.lighting import LIGHTING_MODES, PhotoVariation, PointLight, ceiling_lights
 from simview.render.raycast import Frame, Hits, Renderer
 
-__all__ = ["Camera", "Frame", "Hits", "Pose", "Renderer", "matrix_to_quat", "quat_to_matrix"]
+__all__ = [
+    "LIGHTING_MODES",
+    "Camera",
+    "Frame",
+    "Hits",
+    "PhotoVariation",
+    "PointLight",
+    "Pose",
+    "Renderer",
+    "ceiling_lights",
+    "matrix_to_quat",
+    "quat_to_matrix",
+]

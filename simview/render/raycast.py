@@ -7,13 +7,23 @@ about 4 Mrays/s on one core here; open3d's RaycastingScene is faster on two core
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
+from simview.errors import SimViewError
 from simview.render.camera import Camera, Pose, quat_to_matrix
+from simview.render.lighting import (
+    LIGHTING_MODES,
+    ROOM_AMBIENT,
+    PhotoVariation,
+    PointLight,
+    ceiling_lights,
+    light_shade,
+)
 from simview.scene.types import Scene
 
 #: Default light direction (world, towards the light) for Lambert shading.
@@ -53,23 +63,54 @@ class Frame:
 
 
 class Renderer:
-    """Ray tracer for one scene: RGB (textures or vertex colours, Lambert + ambient), depth, ids.
+    """Ray tracer for one scene: RGB (textures or vertex colours, lit), depth, instance ids.
 
     Colour lookups go through per-face tables built once (material colour, texture slot,
     the three vertices' UVs or colours), each padded with one trailing "miss" row so a face
     index of -1 reads background values without masking; all textures live in one flat texel
     array. A whole frame therefore costs a few gathers on top of the ray cast.
 
+    Lighting only changes the RGB image; depth, instance ids and faces are the same in every
+    mode. Modes (:data:`~simview.render.lighting.LIGHTING_MODES`):
+
+    - ``"directional"``: two-sided Lambert with one fixed directional light plus ambient;
+    - ``"rooms"``: ceiling point lights with shadow rays plus ambient
+      (:mod:`simview.render.lighting`); about one extra occlusion query per light per frame;
+    - ``"none"``: albedo only.
+
     Args:
         scene: the semantic map to render.
-        shading: apply Lambert + ambient shading (two-sided) to the albedo.
-        ambient: ambient fraction in [0, 1] when shading.
+        lighting: one of the modes above.
+        shading: False forces ``lighting="none"`` (albedo only).
+        ambient: ambient term in [0, 1]; default 0.45 (directional) or
+            :data:`~simview.render.lighting.ROOM_AMBIENT` (rooms).
+        lights: the lights of ``"rooms"``; default
+            :func:`~simview.render.lighting.ceiling_lights` of the scene.
+        photo: per-frame exposure and white-balance variation, applied (in lit modes) to frames
+            rendered with a ``seed``; None (default) for none.
     """
 
-    def __init__(self, scene: Scene, *, shading: bool = True, ambient: float = 0.45) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        *,
+        lighting: str = "directional",
+        shading: bool = True,
+        ambient: float | None = None,
+        lights: Sequence[PointLight] | None = None,
+        photo: PhotoVariation | None = None,
+    ) -> None:
+        if lighting not in LIGHTING_MODES:
+            raise SimViewError(
+                f"lighting must be one of {', '.join(LIGHTING_MODES)}, got {lighting!r}"
+            )
         self.scene = scene
-        self.shading = shading
+        self.lighting = lighting if shading else "none"
+        self.shading = self.lighting != "none"
+        if ambient is None:
+            ambient = ROOM_AMBIENT if self.lighting == "rooms" else 0.45
         self.ambient = float(ambient)
+        self.photo = photo
         self._emb = rtcs.EmbreeScene()
         verts = np.ascontiguousarray(scene.vertices, dtype=np.float32)
         faces = np.ascontiguousarray(scene.faces, dtype=np.int32)
@@ -139,6 +180,11 @@ class Renderer:
             vtab[:nf, 6:9] = vc[:, 2] - vc[:, 0]
             self._vc_tab = vtab
         self._rays: dict[Camera, tuple[np.ndarray, np.ndarray]] = {}
+        self.lights: tuple[PointLight, ...] = ()
+        if self.lighting == "rooms":
+            self.lights = tuple(
+                lights if lights is not None else ceiling_lights(scene, self._distances)
+            )
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
         """Cast rays.
@@ -163,6 +209,21 @@ class Renderer:
         bary = np.stack([r["u"], r["v"]], axis=1).astype(np.float32, copy=False)
         return Hits(t=t, face=face, bary=bary)
 
+    def _distances(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(N,) hit distances of rays (inf = miss)."""
+        return self.cast(origins, directions).t
+
+    def occluded(
+        self, origins: np.ndarray, directions: np.ndarray, distances: np.ndarray
+    ) -> np.ndarray:
+        """(N,) bool: does anything lie on each ray within its distance (Embree occlusion query)."""
+        o = np.ascontiguousarray(origins, dtype=np.float32).reshape(-1, 3)
+        d = np.ascontiguousarray(directions, dtype=np.float32).reshape(-1, 3)
+        far = np.ascontiguousarray(distances, dtype=np.float32).reshape(-1)
+        if not len(o):
+            return np.zeros(0, bool)
+        return np.asarray(self._emb.run(o, d, dists=far, query="OCCLUDED")) != -1
+
     def _camera_rays(self, cam: Camera) -> tuple[np.ndarray, np.ndarray]:
         """Cached (H*W, 3) camera-frame ray directions and (H*W,) cosines to the optical axis."""
         got = self._rays.get(cam)
@@ -174,6 +235,13 @@ class Renderer:
             self._rays[cam] = got
         return got
 
+    def _world_rays(self, cam: Camera, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+        """(H*W, 3) world ray directions and (H*W,) cosines to the optical axis."""
+        dirs_cam, cos = self._camera_rays(cam)
+        rot = quat_to_matrix(pose.rotation).astype(np.float32)
+        # (N, 3) @ (3, 3) without BLAS: multithreaded BLAS is slower than this on tiny inner dims
+        return np.einsum("nj,ij->ni", dirs_cam, rot), cos
+
     def cast_camera(self, cam: Camera, pose: Pose) -> tuple[Hits, np.ndarray]:
         """Cast one ray per pixel.
 
@@ -181,12 +249,21 @@ class Renderer:
             (hits over H*W pixels in row-major order, (H*W,) float32 cosine between each ray and
             the optical axis, which turns ray distance into z-depth).
         """
-        dirs_cam, cos = self._camera_rays(cam)
-        rot = quat_to_matrix(pose.rotation).astype(np.float32)
-        # (N, 3) @ (3, 3) without BLAS: multithreaded BLAS is slower than this on tiny inner dims
-        dirs = np.einsum("nj,ij->ni", dirs_cam, rot)
-        hits = self.cast(np.asarray(pose.position, np.float32)[None, :], dirs)
-        return hits, cos
+        dirs, cos = self._world_rays(cam, pose)
+        return self.cast(np.asarray(pose.position, np.float32)[None, :], dirs), cos
+
+    def room_shade(self, hits: Hits, origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+        """(N,) float32 shade of the ceiling lights at each hit (0 where nothing was hit)."""
+        shade = np.zeros(len(hits.face), np.float32)
+        idx = np.flatnonzero(hits.face >= 0)
+        if not len(idx):
+            return shade
+        d = dirs[idx]
+        points = np.asarray(origin, np.float32) + hits.t[idx, None] * d
+        n = self._face_normal[hits.face[idx]]
+        n = np.where((np.einsum("ij,ij->i", n, d) > 0)[:, None], -n, n)  # face the camera
+        shade[idx] = light_shade(points, n, self.lights, self.ambient, self.occluded)
+        return shade
 
     def albedo(self, hits: Hits) -> np.ndarray:
         """(N, 3) uint8 surface colour at each hit (black where nothing was hit)."""
@@ -221,19 +298,36 @@ class Renderer:
                 out[idx2] = np.clip(c + 0.5, 0, 255).astype(np.uint8)
         return out
 
-    def render(self, cam: Camera, pose: Pose) -> Frame:
+    def render(self, cam: Camera, pose: Pose, *, seed: int | Sequence[int] | None = None) -> Frame:
         """Ray-trace one frame.
+
+        Args:
+            cam: the camera.
+            pose: its pose.
+            seed: the frame's seed for the camera variation (``photo``); None for none.
 
         Returns:
             Frame with rgb (H, W, 3) uint8, depth (H, W) float32 z-depth in metres (inf = no hit),
             instance (H, W) int32 (0 = background), face (H, W) int32 (-1 = no hit).
         """
-        hits, cos = self.cast_camera(cam, pose)
+        dirs, cos = self._world_rays(cam, pose)
+        origin = np.asarray(pose.position, np.float32)
+        hits = self.cast(origin[None, :], dirs)
         h, w = cam.height, cam.width
         rgb = self.albedo(hits)
-        if self.shading:
-            shade = self._face_shade16[hits.face]
-            rgb = ((rgb * shade[:, None] + 128) >> 8).astype(np.uint8)  # <= 255 * 256 + 128
+        gain = None
+        if self.shading and self.photo is not None and seed is not None:
+            gain = self.photo.factors(seed)
+        if self.lighting == "directional" and gain is None:
+            shade16 = self._face_shade16[hits.face]
+            rgb = ((rgb * shade16[:, None] + 128) >> 8).astype(np.uint8)  # <= 255 * 256 + 128
+        elif self.shading:
+            if self.lighting == "rooms":
+                shade = self.room_shade(hits, origin, dirs)
+            else:
+                shade = self._face_shade[hits.face]
+            g = shade[:, None] if gain is None else shade[:, None] * gain[None, :]
+            rgb = np.minimum(rgb * g + 0.5, 255.0).astype(np.uint8)
         return Frame(
             rgb=rgb.reshape(h, w, 3),
             depth=(hits.t * cos).reshape(h, w),
