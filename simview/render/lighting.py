@@ -18,7 +18,7 @@ its top. A column that crosses nothing gets no light (outside the home). A room 
 
 Shading of a hit point p with normal n turned towards the camera (two-sided):
 ``ambient + Σ_lights I · e(ω) · w(d) · max(0, n·ω) / max(d², MIN_DIST²)`` where ω is the unit
-direction to the light, d its distance, I its intensity, e(ω) = 0.25 + 0.75·max(0, −ω_y) the
+direction to the light, d its distance, I its intensity, e(ω) = 0.25 + 0.75·max(0, ω_y) the
 emission of a fixture shining mostly downwards, and w(d) = (1 − (d/R)⁴)² a window that fades
 each light out to zero at its range R. A light only counts when the shadow ray from p to it
 reaches it (Embree occlusion query; all shadow rays of one light in one frame are one call).
@@ -237,7 +237,7 @@ def light_shade(
         dd2 = d2[idx]
         d = np.sqrt(dd2)
         omega = to[idx] / d[:, None]
-        emit = 0.25 + 0.75 * np.maximum(-omega[:, 1], 0.0)
+        emit = 0.25 + 0.75 * np.maximum(omega[:, 1], 0.0)  # the point lies below the light
         window = (1.0 - (dd2 / r2) ** 2) ** 2
         e = light.intensity * emit * window * (ndl[idx] / d) / np.maximum(dd2, MIN_DIST**2)
         keep = e > MIN_CONTRIBUTION

@@ -183,7 +183,7 @@ class Renderer:
         self.lights: tuple[PointLight, ...] = ()
         if self.lighting == "rooms":
             self.lights = tuple(
-                lights if lights is not None else ceiling_lights(scene, self._distances)
+                lights if lights is not None else ceiling_lights(scene, self.cast_distances)
             )
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
@@ -209,7 +209,7 @@ class Renderer:
         bary = np.stack([r["u"], r["v"]], axis=1).astype(np.float32, copy=False)
         return Hits(t=t, face=face, bary=bary)
 
-    def _distances(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    def cast_distances(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """(N,) hit distances of rays (inf = miss)."""
         return self.cast(origins, directions).t
 
