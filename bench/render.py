@@ -3,6 +3,11 @@
 Usage:
     python bench/render.py [--scene DIR] [--views 12] [--passes 3] [--json OUT.json]
 
+Whole frames are timed with the old directional Lambert shading and with the room lighting
+(ceiling lights with shadow rays, plus the per-frame camera variation that exploration uses);
+``lit_cost`` is the lit frame's time over the directional frame's, measured interleaved in the
+same process, which is what exploring and goal-image rendering pay on top of the old renderer.
+
 Scene: ``--scene DIR`` (any HM3D-layout scene), else the default home
 (``simview.scene.generate.generate_home(0)``), else a textured box room built here.
 Both timings use the same poses in the same run, interleaved, so the ratio is fair even on a
@@ -18,11 +23,12 @@ import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from simview.render import Camera, Pose, Renderer
+from simview.render import Camera, PhotoVariation, Pose, Renderer
 from simview.scene.builder import MeshBuilder
 from simview.scene.types import Material, Scene
 
@@ -105,20 +111,28 @@ def timed(fn, *args) -> tuple[float, float]:
     return time.perf_counter() - t, time.process_time() - c
 
 
-def bench_size(r: Renderer, cam: Camera, views: list[Pose], passes: int) -> dict[str, float]:
+def bench_size(
+    r: Renderer, lit: Renderer, cam: Camera, views: list[Pose], passes: int
+) -> dict[str, float]:
     r.render(cam, views[0])  # warm up (and cache the camera's rays)
+    lit.render(cam, views[0], seed=0)
     cast = np.zeros(2)
     full = np.zeros(2)
-    for _ in range(passes):
-        for p in views:  # interleaved, so load changes hit both alike
+    lit_t = np.zeros(2)
+    for k in range(passes):
+        for i, p in enumerate(views):  # interleaved, so load changes hit all alike
             cast += timed(r.cast_camera, cam, p)
             full += timed(r.render, cam, p)
+            lit_t += timed(partial(lit.render, seed=(k, i)), cam, p)
     hit_share = [float((r.cast_camera(cam, p)[0].face >= 0).mean()) for p in views]
     n = passes * len(views)
     return {
         "cast_fps": n / cast[0],
         "frame_fps": n / full[0],
         "ratio": cast[0] / full[0],
+        "lit_fps": n / lit_t[0],
+        "lit_cost": lit_t[0] / full[0],
+        "lit_cost_cpu": lit_t[1] / full[1],
         "cast_fps_cpu": n / cast[1],
         "frame_fps_cpu": n / full[1],
         "ratio_cpu": cast[1] / full[1],
@@ -226,10 +240,20 @@ def main(argv: list[str] | None = None) -> int:
         f"BVH build + per-face tables: {time.perf_counter() - t:.2f} s; "
         f"cpus visible: {os.cpu_count()}"
     )
+    t = time.perf_counter()
+    lit = Renderer(scene, lighting="rooms", photo=PhotoVariation())
+    print(
+        f"room lighting: {len(lit.lights)} ceiling lights, placed and built in "
+        f"{time.perf_counter() - t:.2f} s"
+    )
     views = poses(scene, args.views)
-    results: dict[str, object] = {"scene": what, "triangles": int(len(scene.faces))}
+    results: dict[str, object] = {
+        "scene": what,
+        "triangles": int(len(scene.faces)),
+        "lights": len(lit.lights),
+    }
     for w, h in SIZES:
-        res = bench_size(r, Camera(w, h, 79.0), views, args.passes)
+        res = bench_size(r, lit, Camera(w, h, 79.0), views, args.passes)
         results[f"{w}x{h}"] = res
         print(
             f"{w}x{h}: bare cast {res['cast_fps']:.1f} frames/s "
@@ -237,6 +261,11 @@ def main(argv: list[str] | None = None) -> int:
             f"ratio whole/bare {res['ratio']:.0%} wall, "
             f"{res['ratio_cpu']:.0%} CPU time (CPU/wall {res['cpu_per_wall']:.2f}; "
             f"hits {res['hit_share']:.0%} of pixels)"
+        )
+        print(
+            f"{w}x{h}: lit (room lights + shadows) {res['lit_fps']:.1f} frames/s, "
+            f"cost x{res['lit_cost']:.2f} of the directional frame wall "
+            f"(x{res['lit_cost_cpu']:.2f} CPU time)"
         )
     th = bench_threads(r, Camera(640, 480, 79.0), views, args.passes)
     th["gil_loop_share"] = gil_released(r, Camera(640, 480, 79.0), views[0])

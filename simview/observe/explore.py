@@ -215,11 +215,20 @@ def _do_frame(task: FrameTask) -> list[ObservationRecord]:
     out_dir = _W["dir"]
     assert isinstance(r, Renderer) and isinstance(cfg, ExploreConfig) and isinstance(cam, Camera)
     assert isinstance(out_dir, Path)
-    frame = r.render(cam, task.pose, seed=(cfg.seed, task.frame_id))
+    traced = r.trace(cam, task.pose)
+    dets = detect(traced.instance, _W["cats"], cfg.crops)  # type: ignore[arg-type]
+    if not dets:
+        return []
+    # colour (the costly part when lit) only the pixels the crops read
+    mask = np.zeros(traced.instance.shape, bool)
+    for det in dets:
+        x0, y0, x1, y1 = det.square
+        mask[max(y0, 0) : max(y1, 0), max(x0, 0) : max(x1, 0)] = True
+    rgb = r.colour(traced, seed=(cfg.seed, task.frame_id), mask=mask)
     recs = []
-    for det in detect(frame.instance, _W["cats"], cfg.crops):  # type: ignore[arg-type]
+    for det in dets:
         rel = f"crops/{task.frame_id:06d}_{det.instance_id}.png"
-        write_png(out_dir / rel, crop_square(frame.rgb, det.square), cfg.compress_level)
+        write_png(out_dir / rel, crop_square(rgb, det.square), cfg.compress_level)
         recs.append(
             ObservationRecord(
                 instance_id=det.instance_id,

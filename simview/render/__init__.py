@@ -2,7 +2,7 @@
 
 from simview.render.camera import Camera, Pose, matrix_to_quat, quat_to_matrix
 from simview.render.lighting import LIGHTING_MODES, PhotoVariation, PointLight, ceiling_lights
-from simview.render.raycast import Frame, Hits, Renderer
+from simview.render.raycast import Frame, Hits, Renderer, Traced
 
 __all__ = [
     "LIGHTING_MODES",
@@ -13,6 +13,7 @@ __all__ = [
     "PointLight",
     "Pose",
     "Renderer",
+    "Traced",
     "ceiling_lights",
     "matrix_to_quat",
     "quat_to_matrix",

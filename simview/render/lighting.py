@@ -67,7 +67,7 @@ MAX_GAIN = 1.3
 #: Shadow rays start this far off the surface (metres), on the camera's side.
 SHADOW_OFFSET = 2e-3
 #: Contributions below this (shade units) are not traced.
-MIN_CONTRIBUTION = 2e-3
+MIN_CONTRIBUTION = 4e-3
 
 
 @dataclass(frozen=True)
@@ -218,6 +218,9 @@ def light_shade(
 ) -> np.ndarray:
     """(N,) float32 shade of surface points (formula in the module docstring), soft-clipped.
 
+    Works in place on one contiguous array per coordinate over all points, and gathers only
+    the points a light reaches for its shadow rays (gathers cost more than the arithmetic).
+
     Args:
         points: (N, 3) float32 hit points.
         normals: (N, 3) float32 unit normals, turned towards the camera.
@@ -225,26 +228,50 @@ def light_shade(
         ambient: ambient term.
         occluded: the shadow-ray query.
     """
-    shade = np.full(len(points), ambient, np.float32)
+    pts = np.asarray(points, np.float32)
+    nrm = np.asarray(normals, np.float32)
+    px, py, pz = (np.ascontiguousarray(pts[:, k]) for k in range(3))
+    nx, ny, nz = (np.ascontiguousarray(nrm[:, k]) for k in range(3))
+    starts = pts + np.float32(SHADOW_OFFSET) * nrm  # shadow rays leave from here
+    shade = np.full(len(pts), ambient, np.float32)
+    zero = np.float32(0.0)
     for light in lights:
-        to = np.asarray(light.position, np.float32) - points
-        d2 = np.einsum("ij,ij->i", to, to)
-        ndl = np.einsum("ij,ij->i", normals, to)
-        r2 = light.range * light.range
-        idx = np.flatnonzero((ndl > 0) & (d2 < r2))
+        lx, ly, lz = (np.float32(c) for c in light.position)
+        dx, dy, dz = lx - px, ly - py, lz - pz
+        d2 = dx * dx
+        d2 += dy * dy
+        d2 += dz * dz
+        cos_d = nx * dx  # n·(light − p) = cos · d
+        cos_d += ny * dy
+        cos_d += nz * dz
+        np.maximum(cos_d, zero, out=cos_d)
+        inv_d = np.sqrt(d2)
+        np.divide(1.0, inv_d, out=inv_d)
+        # emission, strongest straight down: 0.25 + 0.75 max(0, dy / d)
+        emit = dy * inv_d
+        np.maximum(emit, zero, out=emit)
+        emit *= np.float32(0.75)
+        emit += np.float32(0.25)
+        window = d2 * np.float32(1.0 / (light.range * light.range))
+        window *= window
+        np.subtract(1.0, window, out=window)
+        np.maximum(window, zero, out=window)
+        window *= window
+        e = cos_d
+        e *= inv_d
+        e *= emit
+        e *= window
+        e *= np.float32(light.intensity)
+        e /= np.maximum(d2, np.float32(MIN_DIST**2))
+        idx = np.flatnonzero(e > MIN_CONTRIBUTION)
         if not len(idx):
             continue
-        dd2 = d2[idx]
-        d = np.sqrt(dd2)
-        omega = to[idx] / d[:, None]
-        emit = 0.25 + 0.75 * np.maximum(omega[:, 1], 0.0)  # the point lies below the light
-        window = (1.0 - (dd2 / r2) ** 2) ** 2
-        e = light.intensity * emit * window * (ndl[idx] / d) / np.maximum(dd2, MIN_DIST**2)
-        keep = e > MIN_CONTRIBUTION
-        idx, e, omega, d = idx[keep], e[keep], omega[keep], d[keep]
-        if not len(idx):
-            continue
-        start = points[idx] + SHADOW_OFFSET * normals[idx]
-        blocked = occluded(start, omega, d - 2 * SHADOW_OFFSET)
-        shade[idx] += np.where(blocked, 0.0, e).astype(np.float32)
+        start = starts[idx]
+        to = np.asarray(light.position, np.float32) - start
+        dist = np.sqrt(np.einsum("ij,ij->i", to, to))
+        to /= dist[:, None]
+        blocked = occluded(start, to, dist - np.float32(SHADOW_OFFSET))
+        lit = e[idx]
+        lit[blocked] = 0.0
+        shade[idx] += lit
     return soft_clip(shade).astype(np.float32)

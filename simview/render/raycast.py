@@ -62,6 +62,27 @@ class Frame:
     face: np.ndarray
 
 
+@dataclass
+class Traced:
+    """One frame's rays, cast but not yet coloured (:meth:`Renderer.trace`).
+
+    Attributes:
+        hits: the hits over H*W pixels, row-major.
+        origin: (3,) float32 camera centre.
+        directions: (H*W, 3) float32 world ray directions.
+        depth: (H, W) float32 z-depth in metres (inf = no hit).
+        instance: (H, W) int32 instance id (0 = background or unknown).
+        face: (H, W) int32 triangle index (-1 = no hit).
+    """
+
+    hits: Hits
+    origin: np.ndarray
+    directions: np.ndarray
+    depth: np.ndarray
+    instance: np.ndarray
+    face: np.ndarray
+
+
 class Renderer:
     """Ray tracer for one scene: RGB (textures or vertex colours, lit), depth, instance ids.
 
@@ -298,6 +319,62 @@ class Renderer:
                 out[idx2] = np.clip(c + 0.5, 0, 255).astype(np.uint8)
         return out
 
+    def trace(self, cam: Camera, pose: Pose) -> Traced:
+        """Cast one frame's rays: depth, ids and faces now, colour later with :meth:`colour`."""
+        dirs, cos = self._world_rays(cam, pose)
+        origin = np.asarray(pose.position, np.float32)
+        hits = self.cast(origin[None, :], dirs)
+        h, w = cam.height, cam.width
+        return Traced(
+            hits=hits,
+            origin=origin,
+            directions=dirs,
+            depth=(hits.t * cos).reshape(h, w),
+            instance=self._face_instance[hits.face].reshape(h, w),
+            face=hits.face.reshape(h, w),
+        )
+
+    def colour(
+        self,
+        traced: Traced,
+        *,
+        seed: int | Sequence[int] | None = None,
+        mask: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """(H, W, 3) uint8 colour of a traced frame.
+
+        Args:
+            traced: from :meth:`trace`.
+            seed: the frame's seed for the camera variation (``photo``); None for none.
+            mask: (H, W) bool pixels to colour (others stay black; a crop that reads only
+                masked pixels is the same as from the whole frame); None for all.
+        """
+        h, w = traced.depth.shape
+        hits = traced.hits
+        sel = None if mask is None else np.flatnonzero(np.asarray(mask, bool).reshape(-1))
+        if sel is not None:
+            hits = Hits(hits.t[sel], hits.face[sel], hits.bary[sel])
+        rgb = self.albedo(hits)
+        gain = None
+        if self.shading and self.photo is not None and seed is not None:
+            gain = self.photo.factors(seed)
+        if self.lighting == "directional" and gain is None:
+            shade16 = self._face_shade16[hits.face]
+            rgb = ((rgb * shade16[:, None] + 128) >> 8).astype(np.uint8)  # <= 255 * 256 + 128
+        elif self.shading:
+            if self.lighting == "rooms":
+                dirs = traced.directions if sel is None else traced.directions[sel]
+                shade = self.room_shade(hits, traced.origin, dirs)
+            else:
+                shade = self._face_shade[hits.face]
+            g = shade[:, None] if gain is None else shade[:, None] * gain[None, :]
+            rgb = np.minimum(rgb * g + 0.5, 255.0).astype(np.uint8)
+        if sel is None:
+            return rgb.reshape(h, w, 3)
+        out = np.zeros((h * w, 3), np.uint8)
+        out[sel] = rgb
+        return out.reshape(h, w, 3)
+
     def render(self, cam: Camera, pose: Pose, *, seed: int | Sequence[int] | None = None) -> Frame:
         """Ray-trace one frame.
 
@@ -310,30 +387,8 @@ class Renderer:
             Frame with rgb (H, W, 3) uint8, depth (H, W) float32 z-depth in metres (inf = no hit),
             instance (H, W) int32 (0 = background), face (H, W) int32 (-1 = no hit).
         """
-        dirs, cos = self._world_rays(cam, pose)
-        origin = np.asarray(pose.position, np.float32)
-        hits = self.cast(origin[None, :], dirs)
-        h, w = cam.height, cam.width
-        rgb = self.albedo(hits)
-        gain = None
-        if self.shading and self.photo is not None and seed is not None:
-            gain = self.photo.factors(seed)
-        if self.lighting == "directional" and gain is None:
-            shade16 = self._face_shade16[hits.face]
-            rgb = ((rgb * shade16[:, None] + 128) >> 8).astype(np.uint8)  # <= 255 * 256 + 128
-        elif self.shading:
-            if self.lighting == "rooms":
-                shade = self.room_shade(hits, origin, dirs)
-            else:
-                shade = self._face_shade[hits.face]
-            g = shade[:, None] if gain is None else shade[:, None] * gain[None, :]
-            rgb = np.minimum(rgb * g + 0.5, 255.0).astype(np.uint8)
-        return Frame(
-            rgb=rgb.reshape(h, w, 3),
-            depth=(hits.t * cos).reshape(h, w),
-            instance=self._face_instance[hits.face].reshape(h, w),
-            face=hits.face.reshape(h, w),
-        )
+        t = self.trace(cam, pose)
+        return Frame(self.colour(t, seed=seed), t.depth, t.instance, t.face)
 
     def render_ids(self, cam: Camera, pose: Pose) -> np.ndarray:
         """(H, W) int32 instance ids only (no colour work)."""

@@ -244,3 +244,16 @@ def test_bad_lighting_settings_are_refused() -> None:
         PointLight((0.0, float("nan"), 0.0))
     assert ExploreConfig().lighting == "rooms" and ExploreConfig().photo_variation
     assert QueryConfig().lighting == "rooms" and QueryConfig().photo_variation
+
+
+def test_colouring_only_a_mask_gives_the_same_pixels_there() -> None:
+    scene = box_room(board=True)
+    r = Renderer(scene, lighting="rooms", photo=PhotoVariation())
+    cam = Camera(40, 30, 79.0)
+    pose = Pose.from_yaw_pitch((-1.0, 1.3, 1.0), -60.0, -20.0)
+    full = r.render(cam, pose, seed=4)
+    mask = np.zeros((30, 40), bool)
+    mask[5:20, 10:33] = True
+    part = r.colour(r.trace(cam, pose), seed=4, mask=mask)
+    np.testing.assert_array_equal(part[mask], full.rgb[mask])
+    assert not part[~mask].any()
