@@ -194,14 +194,24 @@ def frame_tasks(
     return tasks
 
 
+def explore_renderer(scene: Scene, cfg: ExploreConfig) -> Renderer:
+    """The renderer of observation frames: ``cfg``'s lighting and camera variation."""
+    photo = PhotoVariation() if cfg.photo_variation else None
+    return Renderer(scene, lighting=cfg.lighting, photo=photo)
+
+
+def frame_seed(cfg: ExploreConfig, frame_id: int) -> tuple[int, int]:
+    """Seed of a frame's camera variation (``Renderer.render(..., seed=)``)."""
+    return (cfg.seed, frame_id)
+
+
 # ---- worker side -----------------------------------------------------------------------------
 
 _W: dict[str, object] = {}
 
 
 def _init_worker(scene: Scene, cfg: ExploreConfig, out_dir: Path) -> None:
-    photo = PhotoVariation() if cfg.photo_variation else None
-    _W["renderer"] = Renderer(scene, lighting=cfg.lighting, photo=photo)
+    _W["renderer"] = explore_renderer(scene, cfg)
     _W["cats"] = {i: ins.category for i, ins in scene.instances.items()}
     _W["cfg"] = cfg
     _W["cam"] = Camera(cfg.width, cfg.height, cfg.hfov)
@@ -224,7 +234,7 @@ def _do_frame(task: FrameTask) -> list[ObservationRecord]:
     for det in dets:
         x0, y0, x1, y1 = det.square
         mask[max(y0, 0) : max(y1, 0), max(x0, 0) : max(x1, 0)] = True
-    rgb = r.colour(traced, seed=(cfg.seed, task.frame_id), mask=mask)
+    rgb = r.colour(traced, seed=frame_seed(cfg, task.frame_id), mask=mask)
     recs = []
     for det in dets:
         rel = f"crops/{task.frame_id:06d}_{det.instance_id}.png"
