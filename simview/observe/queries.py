@@ -75,7 +75,7 @@ class QueryConfig:
         compress_level: PNG compression level.
         lighting: the renderer's lighting mode for goal images (as for observations).
         photo_variation: vary exposure and white balance per goal image (seeded by ``seed``,
-            the instance id and the attempt).
+            the instance id and the image's number, :func:`query_seed`).
         spacing: exploration grid spacing used when no observation table gives the points.
         free_space: robot / grid parameters (when the map is computed here).
         crops: crop filters (as for observations).
@@ -202,6 +202,11 @@ def query_renderer(scene: Scene, cfg: QueryConfig) -> Renderer:
     return Renderer(scene, lighting=cfg.lighting, photo=photo)
 
 
+def query_seed(cfg: QueryConfig, instance_id: int, k: int) -> tuple[int, int, int]:
+    """Seed of the camera variation of an instance's ``k``-th goal image (``images/{id}_{k}``)."""
+    return (cfg.seed, instance_id, k)
+
+
 def sample_views(
     scene: Scene,
     instance_id: int,
@@ -277,7 +282,8 @@ def sample_views(
             float(vis),
             attempts,
         )
-        kept.append((view, full.render(cam, pose, seed=(cfg.seed, instance_id, attempts)).rgb))
+        seed = query_seed(cfg, instance_id, len(kept))
+        kept.append((view, full.render(cam, pose, seed=seed).rgb))
     return kept, attempts, rejected
 
 
