@@ -128,7 +128,8 @@ def _columns(scene: Scene) -> tuple[np.ndarray, list[float | None]]:
     """(K, 2) x–z light columns and, per column, the floor height it must start at (or None)."""
     rooms = scene.meta.get("rooms")
     if isinstance(rooms, list) and rooms and all(isinstance(r, dict) for r in rooms):
-        xz, floors = [], []
+        cells: list[tuple[float, float]] = []
+        floors: list[float | None] = []
         for r in rooms:
             rect = r.get("rect")
             if not (isinstance(rect, list | tuple) and len(rect) == 4):
@@ -139,10 +140,11 @@ def _columns(scene: Scene) -> tuple[np.ndarray, list[float | None]]:
             nz = max(1, math.ceil((z1 - z0) / ROOM_CELL))
             for i in range(nx):
                 for j in range(nz):
-                    xz.append((x0 + (i + 0.5) * (x1 - x0) / nx, z0 + (j + 0.5) * (z1 - z0) / nz))
+                    cx = x0 + (i + 0.5) * (x1 - x0) / nx
+                    cells.append((cx, z0 + (j + 0.5) * (z1 - z0) / nz))
                     floors.append(float(fy) if isinstance(fy, int | float) else None)
-        if xz:
-            return np.asarray(xz, np.float64), floors
+        if cells:
+            return np.asarray(cells, np.float64), floors
     lo, hi = scene.bounds
     axes = []
     for a in (0, 2):
@@ -150,8 +152,8 @@ def _columns(scene: Scene) -> tuple[np.ndarray, list[float | None]]:
         mid = (lo[a] + hi[a]) / 2
         axes.append(mid + (np.arange(n) - (n - 1) / 2) * GRID_SPACING)
     gx, gz = np.meshgrid(axes[0], axes[1])
-    xz = np.stack([gx.ravel(), gz.ravel()], axis=1)
-    return xz, [None] * len(xz)
+    grid = np.stack([gx.ravel(), gz.ravel()], axis=1)
+    return grid, [None] * len(grid)
 
 
 def _surfaces(cast: CastFn, xz: np.ndarray, y0: float, max_hits: int = 24) -> list[list[float]]:
