@@ -29,6 +29,7 @@ from simview.observe.crops import CropConfig, crop_square, detect
 from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space
 from simview.observe.table import ObservationRecord, ObservationWriter, instances_json, write_png
 from simview.render.camera import Camera, Pose
+from simview.render.lighting import LIGHTING_MODES, PhotoVariation
 from simview.render.raycast import Renderer
 from simview.scene.types import GOAL_CATEGORIES, Scene
 
@@ -51,6 +52,10 @@ class ExploreConfig:
         seed: seed of that subset.
         workers: worker processes (each with its own renderer); 1 renders in-process.
         compress_level: PNG compression level for crops.
+        lighting: the renderer's lighting mode (:data:`simview.render.LIGHTING_MODES`; default
+            ceiling lights with shadows).
+        photo_variation: vary exposure and white balance per frame (seeded by the frame id and
+            ``seed``; ranges in :class:`simview.render.PhotoVariation`).
         free_space: robot / grid parameters.
         crops: crop filters.
     """
@@ -66,11 +71,17 @@ class ExploreConfig:
     seed: int = 0
     workers: int = 2
     compress_level: int = 1
+    lighting: str = "rooms"
+    photo_variation: bool = True
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
     crops: CropConfig = field(default_factory=CropConfig)
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one clear line."""
+        if self.lighting not in LIGHTING_MODES:
+            raise SimViewError(
+                f"lighting must be one of {', '.join(LIGHTING_MODES)}, got {self.lighting!r}"
+            )
         validate.positive(self.spacing, "--spacing (metres)")
         validate.positive(self.camera_height, "--camera-height (metres)")
         validate.integer(self.headings, "--headings", min_value=1)
@@ -183,13 +194,24 @@ def frame_tasks(
     return tasks
 
 
+def explore_renderer(scene: Scene, cfg: ExploreConfig) -> Renderer:
+    """The renderer of observation frames: ``cfg``'s lighting and camera variation."""
+    photo = PhotoVariation() if cfg.photo_variation else None
+    return Renderer(scene, lighting=cfg.lighting, photo=photo)
+
+
+def frame_seed(cfg: ExploreConfig, frame_id: int) -> tuple[int, int]:
+    """Seed of a frame's camera variation (``Renderer.render(..., seed=)``)."""
+    return (cfg.seed, frame_id)
+
+
 # ---- worker side -----------------------------------------------------------------------------
 
 _W: dict[str, object] = {}
 
 
 def _init_worker(scene: Scene, cfg: ExploreConfig, out_dir: Path) -> None:
-    _W["renderer"] = Renderer(scene)
+    _W["renderer"] = explore_renderer(scene, cfg)
     _W["cats"] = {i: ins.category for i, ins in scene.instances.items()}
     _W["cfg"] = cfg
     _W["cam"] = Camera(cfg.width, cfg.height, cfg.hfov)
@@ -203,11 +225,20 @@ def _do_frame(task: FrameTask) -> list[ObservationRecord]:
     out_dir = _W["dir"]
     assert isinstance(r, Renderer) and isinstance(cfg, ExploreConfig) and isinstance(cam, Camera)
     assert isinstance(out_dir, Path)
-    frame = r.render(cam, task.pose)
+    traced = r.trace(cam, task.pose)
+    dets = detect(traced.instance, _W["cats"], cfg.crops)  # type: ignore[arg-type]
+    if not dets:
+        return []
+    # colour (the costly part when lit) only the pixels the crops read
+    mask = np.zeros(traced.instance.shape, bool)
+    for det in dets:
+        x0, y0, x1, y1 = det.square
+        mask[max(y0, 0) : max(y1, 0), max(x0, 0) : max(x1, 0)] = True
+    rgb = r.colour(traced, seed=frame_seed(cfg, task.frame_id), mask=mask)
     recs = []
-    for det in detect(frame.instance, _W["cats"], cfg.crops):  # type: ignore[arg-type]
+    for det in dets:
         rel = f"crops/{task.frame_id:06d}_{det.instance_id}.png"
-        write_png(out_dir / rel, crop_square(frame.rgb, det.square), cfg.compress_level)
+        write_png(out_dir / rel, crop_square(rgb, det.square), cfg.compress_level)
         recs.append(
             ObservationRecord(
                 instance_id=det.instance_id,
