@@ -10,10 +10,17 @@ from PIL import Image
 
 from simview.errors import SimViewError
 from simview.observe.crops import CropConfig, crop_square, square_box
-from simview.observe.explore import ExploreConfig, exploration_points, explore, frame_tasks
+from simview.observe.explore import (
+    ExploreConfig,
+    exploration_points,
+    explore,
+    explore_renderer,
+    frame_seed,
+    frame_tasks,
+)
 from simview.observe.freespace import compute_free_space
 from simview.observe.table import OBS_SCHEMA, read_table
-from simview.render import Camera, Pose, Renderer
+from simview.render import Camera, Pose
 
 explore_mod = importlib.import_module("simview.observe.explore")
 
@@ -124,14 +131,14 @@ def test_directory_layout_and_table_schema(run, room):
 def test_crops_are_the_square_box_of_the_mask_in_a_re_rendered_frame(run, room):
     out, _, cfg = run
     rows = read_table(out).to_pylist()
-    r = Renderer(room)
+    r = explore_renderer(room, cfg)
     cam = Camera(cfg.width, cfg.height, cfg.hfov)
     rng = np.random.default_rng(0)
     for row in rng.choice(rows, size=8, replace=False):
         pose = Pose(
             (row["pos_x"], row["pos_y"], row["pos_z"]), (row["qx"], row["qy"], row["qz"], row["qw"])
         )
-        fr = r.render(cam, pose)
+        fr = r.render(cam, pose, seed=frame_seed(cfg, row["frame_id"]))
         mask = fr.instance == row["instance_id"]
         ys, xs = np.nonzero(mask)
         assert (row["x0"], row["y0"], row["x1"], row["y1"]) == (

@@ -1,5 +1,6 @@
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -10,9 +11,15 @@ from PIL import Image
 from simview.observe.crops import CropConfig, crop_square, square_box
 from simview.observe.explore import exploration_points
 from simview.observe.freespace import compute_free_space
-from simview.observe.queries import QueryConfig, make_queries, object_centre
+from simview.observe.queries import (
+    QueryConfig,
+    make_queries,
+    object_centre,
+    query_renderer,
+    query_seed,
+)
 from simview.observe.table import QUERY_SCHEMA, read_table
-from simview.render import Camera, Pose, Renderer
+from simview.render import Camera, Pose
 from simview.scene.builder import MeshBuilder
 from simview.scene.types import Material
 
@@ -78,7 +85,7 @@ def test_every_query_satisfies_every_constraint(qrun):
     assert t.num_rows > 0
     fs = compute_free_space(scene)
     pts = exploration_points(fs, cfg.spacing)
-    full = Renderer(scene)
+    full = query_renderer(scene, cfg)
     cats = set(t.column("category").to_pylist())
     assert cats <= set(cfg.categories)
     for row in t.to_pylist():
@@ -105,7 +112,8 @@ def test_every_query_satisfies_every_constraint(qrun):
         assert abs(dyaw) <= cfg.offset_deg + 1e-3 and abs(dpitch) <= cfg.offset_deg + 1e-3
         # visibility recomputed independently; mask area and crop as for observations
         cam = Camera(128, 128, row["hfov"])
-        fr = full.render(cam, pose)
+        k = int(Path(row["image"]).stem.split("_")[1])
+        fr = full.render(cam, pose, seed=query_seed(cfg, iid, k))
         n_full = int((fr.instance == iid).sum())
         vis = n_full / _alone_count(scene, iid, cam, pose)
         assert vis >= 0.7 and abs(vis - row["visibility"]) < 1e-5
