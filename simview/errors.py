@@ -6,4 +6,15 @@ anything else is a bug and keeps its traceback.
 
 
 class SimViewError(Exception):
-    """A user-facing error: what went wrong, where, and how to fix it, in one line."""
+    """A user-facing error: what went wrong, where, and how to fix it, in one line.
+
+    A message that quotes a library's multi-line text (pyarrow, torch) is folded onto one line,
+    so that every caller's message stays one line however it was built.
+    """
+
+    def __init__(self, message: object = "") -> None:
+        """Keep ``message`` with its line breaks folded into single spaces."""
+        text = str(message)
+        if "\n" in text or "\r" in text:
+            text = " ".join(part.strip() for part in text.splitlines() if part.strip())
+        super().__init__(text)

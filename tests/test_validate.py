@@ -139,3 +139,11 @@ def test_every_validator_returns_or_raises_simview_error(value):
             check(value)
         except SimViewError as e:
             assert "\n" not in str(e)
+
+
+def test_project_errors_are_one_line_whatever_they_quote():
+    from simview.errors import SimViewError
+
+    e = SimViewError("cannot read x (ArrowInvalid: bad\n  footer\r\nmore)")
+    assert str(e) == "cannot read x (ArrowInvalid: bad footer more)"
+    assert str(SimViewError("plain")) == "plain"
