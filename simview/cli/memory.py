@@ -6,12 +6,14 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from simview.errors import SimViewError
 
 if TYPE_CHECKING:
     from simview.memory.store import Memory
+    from simview.nav.goal import GoalContext
+    from simview.nav.locate import FoundInstance
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -122,38 +124,19 @@ def _fmt(v: tuple[float, float, float] | None) -> str:
     return "-" if v is None else "(" + ", ".join(f"{c:.2f}" for c in v) + ")"
 
 
-def _scores(r: Any) -> str:
+def _scores(r: FoundInstance) -> str:
     """``score S`` of a ranked instance; with its cosine and inliers once verified."""
-    from simview.verify.rerank import VerifiedInstance
-
-    if not isinstance(r, VerifiedInstance):
+    if not r.verified:
         return f"score {r.score:.4f}"
-    if r.inliers < 0:
+    if r.inliers is None:
         return f"score {r.score:.4f} (cosine, not verified)"
     return f"score {r.score:.4f} (cosine {r.cosine:.4f}, {r.inliers} inliers)"
 
 
-def _json_entry(r: Any) -> dict[str, Any]:
-    """One ranked instance as JSON; verified rankings add ``cosine`` and ``inliers``."""
-    from simview.verify.rerank import VerifiedInstance
-
-    d: dict[str, Any] = {
-        "instance_id": r.instance_id,
-        "category": r.category,
-        "score": round(r.score, 6),
-        "obs_id": r.obs_id,
-        "crop": r.crop,
-    }
-    if isinstance(r, VerifiedInstance):
-        d["cosine"] = round(r.cosine, 6)
-        d["inliers"] = None if r.inliers < 0 else r.inliers
-    return d
-
-
 def _query(args: argparse.Namespace) -> int:
-    from simview.memory.query import answer_queries
     from simview.memory.store import Memory
     from simview.nav.goal import goal_context
+    from simview.nav.locate import locate
 
     if args.top_k < 1:
         raise SimViewError(f"--top-k must be >= 1, got {args.top_k}")
@@ -170,51 +153,39 @@ def _query(args: argparse.Namespace) -> int:
         )
         matcher = KeypointMatcher(KeypointConfig(features=args.features, device=args.device))
     mem = Memory.load(args.mem_dir)
-    answers = answer_queries(
+    # Goals are placed after retrieval succeeded (a bad image fails before the scene loads).
+    ctx: GoalContext | None = None
+    note = ""
+
+    def goals(instance_id: int) -> tuple[float, float, float] | None:
+        nonlocal ctx, note
+        if ctx is None and not note:
+            ctx, note = goal_context(mem)
+        return None if ctx is None else ctx.goal(instance_id)
+
+    found = locate(
         mem,
         args.images,
-        weights=args.weights,
+        goals=None if args.no_goal else goals,
         top_k=args.top_k,
-        n_instances=args.top_k,
+        weights=args.weights,
         batch_size=args.batch_size,
         precision=args.precision,
         verify=verify,
         matcher=matcher,
     )
-    # The navigation goal of each answer's best instance (memory retrieves, nav places goals).
-    ctx, note = goal_context(mem) if not args.no_goal else (None, "")
-    goals: dict[int, tuple[float, float, float] | None] = {}
-    if ctx is not None:
-        for a in answers:
-            iid = a.ranking.best.instance_id
-            if iid not in goals:
-                goals[iid] = ctx.goal(iid)
     lines = []
-    for a in answers:
-        goal = goals.get(a.ranking.best.instance_id)
-        best = a.ranking.best
-        ranked: tuple[Any, ...] = a.ranking.instances
+    for f in found:
+        best = f.best
         if args.json:
-            obj: dict[str, Any] = {
-                "image": a.image,
-                "instance_id": best.instance_id,
-                "category": best.category,
-                "score": round(best.score, 6),
-                "position": None if best.position is None else list(best.position),
-                "goal": None if goal is None else list(goal),
-                "seconds": round(a.seconds, 6),
-                "ranking": [_json_entry(r) for r in ranked],
-            }
-            if a.verified:
-                obj["verified"] = True
-            lines.append(json.dumps(obj))
+            lines.append(json.dumps(f.to_json()))
         else:
             lines.append(
-                f"{a.image}: instance {best.instance_id} ({best.category}) {_scores(best)} "
-                f"position {_fmt(best.position)} goal {_fmt(goal)} "
-                f"({a.seconds * 1000:.0f} ms)"
+                f"{f.image}: instance {best.instance_id} ({best.category}) {_scores(best)} "
+                f"position {_fmt(best.position)} goal {_fmt(f.goal)} "
+                f"({f.seconds * 1000:.0f} ms)"
             )
-            for rank, r in enumerate(ranked[1:], start=2):
+            for rank, r in enumerate(f.ranking[1:], start=2):
                 lines.append(f"  {rank}. instance {r.instance_id} ({r.category}) {_scores(r)}")
     if note and not args.no_goal:
         print(f"simview query: note: {note}", file=sys.stderr)
