@@ -36,6 +36,7 @@ LAYERS = {
     "nav": 7,
     "eval": 8,
     "serve": 9,
+    "client": 9,
     "cli": 10,
     "__main__": 11,
 }
