@@ -66,7 +66,7 @@ def in_process(mem_dir: Path, images: list[Path], seconds: float) -> list[float]
     memory = Memory.load(mem_dir)
     encoder = memory_encoder(memory)
     goals = GoalCache(load_goal_context(memory)[0])
-    for img in images:  # warm-up: each instance's goal is computed once, then cached
+    for img in images * 2:  # warm-up: torch's first calls, and each goal once (then cached)
         locate(memory, [img], goals=goals, top_k=5, encoder=encoder)
     out: list[float] = []
     end = time.perf_counter() + seconds
@@ -131,12 +131,14 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--clients must be >= 1 and --seconds > 0")
 
     from simview.memory.store import Memory
+    from simview.perf import tune_malloc
 
+    tune_malloc()  # as the CLI (and so the server) does
     mem_dir = args.mem_dir or build_memory(args.work)
     memory = Memory.load(mem_dir)
     step = max(1, len(memory) // args.images)
     images = [Path(str(c)) for c in memory.crop[::step][: args.images]]
-    local = in_process(mem_dir, images, min(5.0, args.seconds / 4))
+    local = in_process(mem_dir, images, min(10.0, max(3.0, args.seconds / 4)))
 
     args.work.mkdir(parents=True, exist_ok=True)
     log = args.work / "serve.log"
@@ -155,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(log.read_text(), file=sys.stderr)
                 return 1
             time.sleep(0.2)
-        for img in images:  # warm-up: as in-process, each goal once
+        for img in images * 2:  # warm-up, as in-process
             over_http(url, [img], 1, 0.01, "bench")
         lat, errors, wall = over_http(url, images, args.clients, args.seconds, "bench")
     finally:
