@@ -23,6 +23,7 @@ import sys
 import tempfile
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -138,7 +139,12 @@ def main(argv: list[str] | None = None) -> int:
     memory = Memory.load(mem_dir)
     step = max(1, len(memory) // args.images)
     images = [Path(str(c)) for c in memory.crop[::step][: args.images]]
-    local = in_process(mem_dir, images, min(10.0, max(3.0, args.seconds / 4)))
+    # In a worker thread, as the service runs it: in a process's main thread that has loaded a
+    # scene and its renderer (the goal context), embedding runs several times slower.
+    with ThreadPoolExecutor(1) as pool:
+        local = pool.submit(
+            in_process, mem_dir, images, min(10.0, max(3.0, args.seconds / 4))
+        ).result()
 
     args.work.mkdir(parents=True, exist_ok=True)
     log = args.work / "serve.log"
