@@ -59,7 +59,11 @@ def percentiles(xs: list[float]) -> tuple[float, float, float]:
 
 
 def in_process(mem_dir: Path, images: list[Path], seconds: float) -> list[float]:
-    """Latencies of locate() on the images (goals cached as the service does)."""
+    """Latencies of locate() on the images (goals cached as the service does).
+
+    Loaded in this thread, timed in a worker thread, as the service does: in the thread that
+    loaded a scene and its renderer (the goal context), embedding runs several times slower.
+    """
     from simview.memory.query import memory_encoder
     from simview.memory.store import Memory
     from simview.nav.locate import GoalCache, load_goal_context, locate
@@ -67,17 +71,22 @@ def in_process(mem_dir: Path, images: list[Path], seconds: float) -> list[float]
     memory = Memory.load(mem_dir)
     encoder = memory_encoder(memory)
     goals = GoalCache(load_goal_context(memory)[0])
-    for img in images * 2:  # warm-up: torch's first calls, and each goal once (then cached)
-        locate(memory, [img], goals=goals, top_k=5, encoder=encoder)
-    out: list[float] = []
-    end = time.perf_counter() + seconds
-    k = 0
-    while time.perf_counter() < end or k < len(images):
-        t0 = time.perf_counter()
-        locate(memory, [images[k % len(images)]], goals=goals, top_k=5, encoder=encoder)
-        out.append(time.perf_counter() - t0)
-        k += 1
-    return out
+
+    def run() -> list[float]:
+        for img in images * 2:  # warm-up: torch's first calls, and each goal once (then cached)
+            locate(memory, [img], goals=goals, top_k=5, encoder=encoder)
+        out: list[float] = []
+        end = time.perf_counter() + seconds
+        k = 0
+        while time.perf_counter() < end or k < len(images):
+            t0 = time.perf_counter()
+            locate(memory, [images[k % len(images)]], goals=goals, top_k=5, encoder=encoder)
+            out.append(time.perf_counter() - t0)
+            k += 1
+        return out
+
+    with ThreadPoolExecutor(1) as pool:
+        return pool.submit(run).result()
 
 
 def over_http(url: str, images: list[Path], clients: int, seconds: float, home: str):
@@ -139,12 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     memory = Memory.load(mem_dir)
     step = max(1, len(memory) // args.images)
     images = [Path(str(c)) for c in memory.crop[::step][: args.images]]
-    # In a worker thread, as the service runs it: in a process's main thread that has loaded a
-    # scene and its renderer (the goal context), embedding runs several times slower.
-    with ThreadPoolExecutor(1) as pool:
-        local = pool.submit(
-            in_process, mem_dir, images, min(10.0, max(3.0, args.seconds / 4))
-        ).result()
+    local = in_process(mem_dir, images, min(10.0, max(3.0, args.seconds / 4)))
 
     args.work.mkdir(parents=True, exist_ok=True)
     log = args.work / "serve.log"
