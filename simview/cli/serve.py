@@ -60,8 +60,8 @@ def _serve(args: argparse.Namespace) -> int:
         if not Path(path).expanduser().exists():
             raise SimViewError(f"--scene {path} does not exist")
         scenes[key] = Path(path).expanduser().resolve()
-    token, token_file = load_or_create_token(args.token_file)
     homes = load_homes(args.mem_dirs, scenes=scenes)
+    token, token_file = load_or_create_token(args.token_file)
     app = create_app(
         homes, token=token, limits=Limits(max_upload_bytes=int(args.max_upload_mb * 1024 * 1024))
     )

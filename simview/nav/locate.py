@@ -239,7 +239,5 @@ def locate(
         if goals is not None and iid not in cached:
             cached[iid] = goals(iid)
         margin = ranked[0].score - ranked[1].score if len(ranked) > 1 else None
-        out.append(
-            Found(a.image, ranked[:top_k], cached.get(iid), a.seconds, a.verified, margin)
-        )
+        out.append(Found(a.image, ranked[:top_k], cached.get(iid), a.seconds, a.verified, margin))
     return out

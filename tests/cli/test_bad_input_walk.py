@@ -47,6 +47,7 @@ CASES: dict[str, list[str]] = {
     "observe-frames": ["observe-frames", "{bad}", "--scene", "{bad}", "--out", "{out}"],
     "episodes": ["episodes", "{bad}", "--out", "{out}"],
     "navigate": ["navigate", "{bad}", "--episodes", "{bad}", "--out", "{out}"],
+    "serve": ["serve", "{bad}", "--port", "0", "--token-file", "{out}"],
 }
 
 
