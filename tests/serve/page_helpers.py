@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import shutil
 import socket
 import subprocess
 import sys
@@ -27,6 +26,8 @@ import pyarrow.parquet as pq
 import pytest
 from selenium import webdriver
 from selenium.webdriver.chrome.service import Service
+from selenium.webdriver.common.by import By
+from selenium.webdriver.support.ui import WebDriverWait
 
 from simview.cli.main import main as simview_main
 from simview.observe.crops import CropConfig
@@ -218,8 +219,38 @@ def browser(width: int, height: int) -> webdriver.Chrome:
     return webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=opts)
 
 
-def copy_as(src: Path, dst: Path) -> Path:
-    """Copy ``src`` to ``dst`` (a photo the page uploads under another name)."""
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, dst)
-    return dst
+def screenshot(url: str, photo: Path, out: Path, width: int = 1280) -> Path:
+    """Ask the page at ``url`` about ``photo`` and save the whole page as a PNG at ``out``."""
+    d = browser(width, 900)
+    try:
+        d.get(url.rstrip("/") + "/")
+        WebDriverWait(d, 30).until(
+            lambda d: (
+                d.execute_script("return document.getElementById('home').options.length")
+                and d.execute_script("return document.getElementById('home').value") != ""
+            )
+        )
+        d.find_element(By.ID, "photo").send_keys(str(photo))
+        WebDriverWait(d, 60).until(
+            lambda d: d.execute_script("return Number(document.body.dataset.queries || 0)") > 0
+        )
+        WebDriverWait(d, 30).until(
+            lambda d: d.execute_script(
+                "return [...document.images].every(i => i.hidden || (i.complete && i.naturalWidth))"
+            )
+        )
+        d.execute_script("document.activeElement.blur()")
+        height = d.execute_script("return document.documentElement.scrollHeight")
+        chrome = 900 - d.execute_script("return window.innerHeight")
+        d.set_window_size(width, height + chrome)
+        time.sleep(0.3)  # let the resized page paint
+        d.save_screenshot(str(out))
+        return out
+    finally:
+        d.quit()
+
+
+if __name__ == "__main__":
+    # Regenerate the README screenshot against a running server:
+    #   python tests/serve/page_helpers.py http://127.0.0.1:8000 PHOTO docs/img/serve-page.png
+    print(screenshot(sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3])))

@@ -12,16 +12,17 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
+import page_helpers
 import pytest
+from page_helpers import TinyHome, browser, build_home, chromium_or_skip, serve
 from PIL import Image
 from selenium.webdriver.common.by import By
 from selenium.webdriver.common.keys import Keys
 from selenium.webdriver.remote.webdriver import WebDriver
 from selenium.webdriver.support.ui import WebDriverWait
 
-from page_helpers import TinyHome, browser, build_home, chromium_or_skip, serve
-
-pytestmark = pytest.mark.slow  # builds a home with the real encoder and starts the server
+# these build a home with the real encoder, start the server and a browser: about 20 s together
+slow = pytest.mark.slow
 
 WAIT = 30.0  # seconds for a query to come back (the first one warms the encoder up)
 
@@ -48,8 +49,10 @@ def open_page(driver: WebDriver, url: str) -> None:
     driver.get(url + "/")
     # ready once the homes are loaded: the one home is named on the page
     WebDriverWait(driver, WAIT).until(
-        lambda d: d.find_element(By.ID, "one-home").is_displayed()
-        or d.find_element(By.ID, "home").is_enabled()
+        lambda d: (
+            d.find_element(By.ID, "one-home").is_displayed()
+            or d.find_element(By.ID, "home").is_enabled()
+        )
     )
 
 
@@ -59,12 +62,14 @@ def upload(driver: WebDriver, path: Path) -> None:
     before = driver.execute_script(done)
     driver.find_element(By.ID, "photo").send_keys(str(path))
     WebDriverWait(driver, WAIT).until(
-        lambda d: d.execute_script("return document.body.getAttribute('aria-busy')") == "false"
-        and (
-            d.find_element(By.ID, "answer").is_displayed()
-            or d.find_element(By.ID, "error").is_displayed()
+        lambda d: (
+            d.execute_script("return document.body.getAttribute('aria-busy')") == "false"
+            and (
+                d.find_element(By.ID, "answer").is_displayed()
+                or d.find_element(By.ID, "error").is_displayed()
+            )
+            and d.execute_script(done) > before
         )
-        and d.execute_script(done) > before
     )
 
 
@@ -83,6 +88,7 @@ def shown_instances(driver: WebDriver) -> list[int]:
     return [int(li.get_attribute("data-instance")) for li in items]
 
 
+@slow
 def test_photo_names_its_instance_and_highlights_it_on_the_map(site, driver):
     url, home = site
     table = next(iid for iid, (cat, _) in home.crops.items() if cat == "table")
@@ -116,6 +122,7 @@ def test_photo_names_its_instance_and_highlights_it_on_the_map(site, driver):
     assert "goal" in driver.find_element(By.ID, "map-caption").text
 
 
+@slow
 def test_show_on_map_is_a_button_the_keyboard_reaches(site, driver):
     url, home = site
     plant = next(iid for iid, (cat, _) in home.crops.items() if cat == "plant")
@@ -142,6 +149,7 @@ def test_show_on_map_is_a_button_the_keyboard_reaches(site, driver):
     WebDriverWait(driver, WAIT).until(lambda d: image_loaded(d, "map-img"))
 
 
+@slow
 def test_ambiguous_photo_says_not_sure_and_names_both(site, driver):
     url, home = site
     a, b = home.twins
@@ -156,6 +164,7 @@ def test_ambiguous_photo_says_not_sure_and_names_both(site, driver):
     assert set(shown_instances(driver)[:2]) == {a, b}
 
 
+@slow
 def test_non_image_upload_shows_the_servers_error(site, driver, tmp_path):
     url, home = site
     notes = tmp_path / "notes.jpg"  # named like a photo, but it is text
@@ -178,6 +187,7 @@ def test_non_image_upload_shows_the_servers_error(site, driver, tmp_path):
     assert not driver.find_element(By.ID, "map").is_displayed()
 
 
+@slow
 def test_phone_width_has_no_sideways_scroll(site, driver):
     url, home = site
     _, photo = next(iter(home.crops.values()))
@@ -199,3 +209,13 @@ def test_phone_width_has_no_sideways_scroll(site, driver):
         assert 0 <= rect["left"] and rect["right"] <= inner  # the map fits the screen
     finally:
         driver.execute_cdp_cmd("Emulation.clearDeviceMetricsOverride", {})
+
+
+def test_missing_chromium_skips_with_the_reason_but_fails_under_ci(monkeypatch, tmp_path):
+    monkeypatch.setattr(page_helpers, "CHROMIUM", tmp_path / "no-chromium")
+    monkeypatch.delenv("CI", raising=False)
+    with pytest.raises(pytest.skip.Exception, match="apt-get install -y chromium chromium-driver"):
+        chromium_or_skip()
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="CI must run the browser test"):
+        chromium_or_skip()
