@@ -138,28 +138,19 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def serve(home: TinyHome, tmp: Path, timeout: float = 120.0) -> Iterator[str]:
-    """Run ``python -m simview serve`` on a free loopback port; yields its base URL."""
+def serve(homes: list[str], scene_dir: Path, tmp: Path, timeout: float = 120.0) -> Iterator[str]:
+    """Run ``python -m simview serve HOMES...`` on a free loopback port; yields its base URL.
+
+    ``homes`` are the server's memory arguments (``DIR`` or ``NAME=DIR``).
+    """
     port = free_port()
     log = tmp / "server.log"
     env = dict(
         os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])
     )
-    cmd = [
-        sys.executable,
-        "-m",
-        "simview",
-        "serve",
-        str(home.mem_dir),
-        "--host",
-        "127.0.0.1",
-        "--port",
-        str(port),
-        "--scene",
-        str(home.scene_dir),
-        "--token-file",
-        str(tmp / "token"),
-    ]
+    cmd = [sys.executable, "-m", "simview", "serve", *homes]
+    cmd += ["--host", "127.0.0.1", "--port", str(port), "--scene", str(scene_dir)]
+    cmd += ["--token-file", str(tmp / "token")]
     with log.open("wb") as out:
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
     url = f"http://127.0.0.1:{port}"

@@ -7,7 +7,9 @@ sure" state, the error message, keyboard focus, and the layout at phone width.
 
 from __future__ import annotations
 
+import base64
 import io
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -19,11 +21,12 @@ from PIL import Image
 from selenium.webdriver.common.by import By
 from selenium.webdriver.common.keys import Keys
 from selenium.webdriver.remote.webdriver import WebDriver
-from selenium.webdriver.support.ui import WebDriverWait
+from selenium.webdriver.support.ui import Select, WebDriverWait
 
 # these build a home with the real encoder, start the server and a browser: about 20 s together
 slow = pytest.mark.slow
 
+SECOND = "second-home"
 WAIT = 30.0  # seconds for a query to come back (the first one warms the encoder up)
 
 
@@ -32,7 +35,9 @@ def site(tmp_path_factory) -> Iterator[tuple[str, TinyHome]]:
     chromium_or_skip()
     root = tmp_path_factory.mktemp("page")
     home = build_home(root)
-    with serve(home, root) as url:
+    # a second home (a copy of the memory) so that the page offers a choice
+    shutil.copytree(home.mem_dir, root / SECOND)
+    with serve([str(home.mem_dir), str(root / SECOND)], home.scene_dir, root) as url:
         yield url, home
 
 
@@ -128,8 +133,11 @@ def test_show_on_map_is_a_button_the_keyboard_reaches(site, driver):
     plant = next(iid for iid, (cat, _) in home.crops.items() if cat == "plant")
     open_page(driver, url)
 
-    # Tab from the top lands on the photo input first, and its label shows the focus ring
-    driver.find_element(By.TAG_NAME, "body").send_keys(Keys.TAB)
+    # Tab from the top: the home, then the photo input, whose label shows the focus ring
+    body = driver.find_element(By.TAG_NAME, "body")
+    body.send_keys(Keys.TAB)
+    assert driver.switch_to.active_element.get_attribute("id") == "home"
+    driver.switch_to.active_element.send_keys(Keys.TAB)
     assert driver.switch_to.active_element.get_attribute("id") == "photo"
     ring = driver.execute_script(
         "return getComputedStyle(document.querySelector('label[for=photo]')).outlineStyle"
@@ -147,6 +155,49 @@ def test_show_on_map_is_a_button_the_keyboard_reaches(site, driver):
         lambda d: f"highlight={shown[1]}" in d.find_element(By.ID, "map-img").get_attribute("src")
     )
     WebDriverWait(driver, WAIT).until(lambda d: image_loaded(d, "map-img"))
+
+
+@slow
+def test_choosing_another_home_asks_that_home(site, driver):
+    url, home = site
+    iid, (category, photo) = next(iter(home.crops.items()))
+    open_page(driver, url)
+    homes = Select(driver.find_element(By.ID, "home"))
+    assert [o.get_attribute("value") for o in homes.options] == [home.mem_dir.name, SECOND]
+    assert homes.first_selected_option.get_attribute("value") == home.mem_dir.name
+    homes.select_by_value(SECOND)
+    upload(driver, photo)
+    assert driver.find_element(By.ID, "answer-name").text == f"{category} (instance {iid})"
+    assert f"/v1/homes/{SECOND}/map.png" in driver.find_element(By.ID, "map-img").get_attribute(
+        "src"
+    )
+    crops = driver.find_elements(By.CSS_SELECTOR, "#ranking li img")
+    assert crops and all(f"/v1/homes/{SECOND}/crops/" in c.get_attribute("src") for c in crops)
+
+
+@slow
+def test_a_dropped_photo_is_asked_about(site, driver):
+    url, home = site
+    iid, (category, photo) = next(iter(home.crops.items()))
+    open_page(driver, url)
+    done = "return Number(document.body.dataset.queries || 0)"
+    # a real drop event carrying the file, as a desktop browser fires it
+    driver.execute_script(
+        """const [b64, name] = arguments;
+        const bytes = Uint8Array.from(atob(b64), (c) => c.charCodeAt(0));
+        const dt = new DataTransfer();
+        dt.items.add(new File([bytes], name, { type: "image/png" }));
+        const target = document.getElementById("drop");
+        for (const type of ["dragenter", "dragover", "drop"]) {
+          const init = { bubbles: true, cancelable: true, dataTransfer: dt };
+          target.dispatchEvent(new DragEvent(type, init));
+        }""",
+        base64.b64encode(photo.read_bytes()).decode(),
+        photo.name,
+    )
+    WebDriverWait(driver, WAIT).until(lambda d: d.execute_script(done) > 0)
+    assert driver.find_element(By.ID, "answer-name").text == f"{category} (instance {iid})"
+    assert "over" not in driver.find_element(By.ID, "drop").get_attribute("class")
 
 
 @slow
