@@ -19,6 +19,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -57,7 +58,8 @@ def create_app(homes: Homes, *, token: str, limits: Limits | None = None) -> Fas
         limits: request limits (default :class:`Limits`).
     """
     lim = limits or Limits()
-    app = FastAPI(
+    # FastAPIOffline serves the /docs page's Swagger UI files itself (no CDN: works offline)
+    app = FastAPIOffline(
         title="SimView",
         version=__version__,
         description="Find the exact object instance a photo shows, and where it is.",

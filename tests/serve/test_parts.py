@@ -96,3 +96,23 @@ def test_unpack_refuses_links_bombs_and_garbage(tmp_path):
         _unpack(b"%PDF-1.4 hello", tmp_path / "c", Limits())
     with pytest.raises(SimViewError, match="no observations.parquet"):
         _unpack(_zip({"crops/a.png": b"x"}), tmp_path / "d", Limits())
+
+
+def test_api_docs_are_served_offline():
+    """/docs loads Swagger UI from the app itself, never from a CDN."""
+    import re
+
+    from fastapi.testclient import TestClient
+
+    from simview.serve.app import create_app
+    from simview.serve.homes import Homes
+
+    client = TestClient(create_app(Homes([]), token="t"))
+    page = client.get("/docs")
+    assert page.status_code == 200
+    urls = re.findall(r"""(?:src|href|url)\s*[:=]\s*['"]([^'"]+)['"]""", page.text)
+    assert urls and all(not u.startswith(("http://", "https://", "//")) for u in urls), urls
+    for u in urls:
+        if u.startswith("/") and not u.endswith("openapi.json"):
+            assert client.get(u).status_code == 200, u
+    assert client.get("/openapi.json").json()["info"]["title"] == "SimView"
