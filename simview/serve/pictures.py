@@ -102,13 +102,15 @@ def draw_map(
     base = fs.to_image(None, extra_points=xz, scale=scale)
     im = Image.fromarray(base)
     d = ImageDraw.Draw(im)
-    r = max(4, 3 * scale)
+    # marks sized to stay visible when the page shows the map at ~500 px or on a phone
+    r = max(10, 6 * scale)
+    w = max(4, 2 * scale)
     if highlight is not None:
         cx, cy = map_pixel(fs, highlight[0], highlight[2], scale)
-        d.ellipse((cx - r, cy - r, cx + r, cy + r), outline=HIGHLIGHT_COLOUR, width=3)
-        d.ellipse((cx - 2, cy - 2, cx + 2, cy + 2), fill=HIGHLIGHT_COLOUR)
+        d.ellipse((cx - r, cy - r, cx + r, cy + r), outline=HIGHLIGHT_COLOUR, width=w)
+        d.ellipse((cx - w, cy - w, cx + w, cy + w), fill=HIGHLIGHT_COLOUR)
     if goal is not None:
         gx, gy = map_pixel(fs, goal[0], goal[2], scale)
-        d.line((gx - r, gy - r, gx + r, gy + r), fill=GOAL_COLOUR, width=3)
-        d.line((gx - r, gy + r, gx + r, gy - r), fill=GOAL_COLOUR, width=3)
+        d.line((gx - r, gy - r, gx + r, gy + r), fill=GOAL_COLOUR, width=w)
+        d.line((gx - r, gy + r, gx + r, gy - r), fill=GOAL_COLOUR, width=w)
     return np.asarray(im)
