@@ -6,16 +6,26 @@ at ``+ 0.5·cell``. A cell is free when a robot of radius ``robot_radius`` and h
 ``robot_height`` standing with its axis through the cell centre fits:
 
 1. *floor below*: vertical rays cast down through every cell centre (all hits, not just the first)
-   find the floor level — the most common height of horizontal surfaces with at least
-   ``robot_height`` of clearance above them (surfaces of category ``floor`` when the map has them,
-   else covered surfaces, i.e. with something above). A cell has floor when one of its hits is a
-   horizontal surface within ``step`` of that level;
+   find the floor levels — heights of horizontal surfaces with at least ``robot_height`` of
+   clearance above them (surfaces of category ``floor`` when the map has them, else covered
+   surfaces, i.e. with something above). The most common height is the first level; further
+   levels (the storeys of a house) are the next most common heights at least ``robot_height``
+   away from every level found, while their surface covers at least :data:`MIN_FLOOR_AREA` m²
+   and :data:`MIN_FLOOR_SHARE` of the first level's. A cell has floor on a level when one of its
+   hits is a horizontal surface within ``step`` of it;
 2. *nothing in between*: every triangle is sampled (≤ half a cell apart) and samples with height in
    ``(floor + step, floor + robot_height)`` mark their cell as an obstacle;
 3. cells without floor and obstacle cells are *blocked*; a cell is free when no blocked cell's
    square comes within ``robot_radius`` of its centre (a disk dilation that is conservative, since
    an obstacle may lie anywhere in its cell);
-4. only the largest 4-connected free region is kept.
+4. only the largest 4-connected free region of each level is kept (a level whose region is
+   under :data:`MIN_FLOOR_AREA` m² is dropped).
+
+Floors are numbered from the lowest, 0 up (:func:`compute_floors`). A map is saved as
+``free_space.npy`` + ``free_space.json`` for floor 0 and ``free_space_{k}.npy/json`` for floor
+k ≥ 1 (:func:`floor_file_stem`); a one-floor map's files carry no floor keys, so they are the
+same as those of a scene explored before floors existed. :func:`floor_of` gives the floor an
+instance or a camera stands on.
 """
 
 from __future__ import annotations
@@ -23,6 +33,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -36,6 +47,18 @@ from simview.render.raycast import Renderer
 from simview.scene.types import Scene
 
 FORMAT = "simview-freespace/1"
+
+#: Smallest floor surface (m²) of a level, and of its free region, for it to count as a floor.
+MIN_FLOOR_AREA = 4.0
+#: Smallest floor surface of a further level, as a share of the first (most common) level's.
+MIN_FLOOR_SHARE = 0.2
+#: An object stands on the highest floor at most this far (metres) above its lowest point.
+FLOOR_TOLERANCE = 0.25
+
+
+def floor_file_stem(floor: int) -> str:
+    """File name stem of floor ``floor``'s map: ``free_space`` for 0, ``free_space_{k}`` else."""
+    return "free_space" if int(floor) == 0 else f"free_space_{int(floor)}"
 
 
 @dataclass(frozen=True)
@@ -81,7 +104,9 @@ class FreeSpace:
         origin_z: z of the grid's lower corner in metres.
         cell: cell side in metres.
         floor_y: floor height in metres (y up).
-        meta: extra information saved with the map (config, scene name).
+        meta: extra information saved with the map (config, scene name; ``floors``, the number
+            of floors of the scene, when it has more than one).
+        floor: index of the floor (0 = the lowest), see :func:`compute_floors`.
     """
 
     grid: np.ndarray
@@ -90,6 +115,7 @@ class FreeSpace:
     cell: float
     floor_y: float
     meta: dict[str, object] = field(default_factory=dict)
+    floor: int = 0
 
     def __post_init__(self) -> None:
         """Check the grid at the entry point."""
@@ -166,10 +192,20 @@ class FreeSpace:
         x, z = self.cell_to_world(r, c)
         return np.stack([x, z], axis=1)
 
+    @property
+    def floors(self) -> int:
+        """Number of floors of the scene this map is one floor of."""
+        n = self.meta.get("floors", 1)
+        return int(n) if isinstance(n, int) else 1
+
     def to_json(self) -> dict[str, object]:
-        """The metadata written to ``free_space.json``."""
+        """The metadata written to ``free_space.json`` (``floor`` only in a several-floor map)."""
+        floor: dict[str, object] = (
+            {"floor": self.floor} if self.floor != 0 or self.floors > 1 else {}
+        )
         return {
             "format": FORMAT,
+            **floor,
             "origin_x": self.origin_x,
             "origin_z": self.origin_z,
             "cell": self.cell,
@@ -182,28 +218,43 @@ class FreeSpace:
             **self.meta,
         }
 
+    @property
+    def stem(self) -> str:
+        """File name stem of this floor's files (:func:`floor_file_stem`)."""
+        return floor_file_stem(self.floor)
+
     def save(self, out_dir: str | os.PathLike[str]) -> Path:
-        """Write ``free_space.npy`` and ``free_space.json`` atomically into ``out_dir``."""
+        """Write ``{stem}.npy`` and ``{stem}.json`` atomically into ``out_dir``.
+
+        The stem is ``free_space`` for floor 0 and ``free_space_{k}`` for floor k.
+        """
         d = Path(out_dir)
         d.mkdir(parents=True, exist_ok=True)
-        with atomic_path(d / "free_space.npy", suffix=".npy") as tmp:
+        with atomic_path(d / f"{self.stem}.npy", suffix=".npy") as tmp:
             np.save(tmp, self.grid)
-        atomic_write(d / "free_space.json", json.dumps(self.to_json(), indent=2))
+        atomic_write(d / f"{self.stem}.json", json.dumps(self.to_json(), indent=2))
         return d
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> FreeSpace:
-        """Read a map saved by :meth:`save` (a directory or its ``free_space.json``).
+    def load(cls, path: str | os.PathLike[str], floor: int | None = None) -> FreeSpace:
+        """Read a map saved by :meth:`save`.
+
+        Args:
+            path: a directory, or one of its ``free_space*.json`` / ``.npy`` files.
+            floor: which floor of a directory (default 0; a file path names its own floor).
 
         Raises:
             SimViewError: missing files, invalid JSON, missing or non-finite keys, a pickled or
                 non-2-D ``.npy``, or ``rows`` / ``cols`` that disagree with the grid's shape.
         """
         p = Path(path)
-        d = p.parent if p.suffix in (".json", ".npy") else p
-        js, npy = d / "free_space.json", d / "free_space.npy"
+        if p.suffix in (".json", ".npy"):
+            d, stem = p.parent, p.stem
+        else:
+            d, stem = p, floor_file_stem(floor or 0)
+        js, npy = d / f"{stem}.json", d / f"{stem}.npy"
         if not js.is_file() or not npy.is_file():
-            raise SimViewError(f"no free_space.json + free_space.npy in {d}; run `simview explore`")
+            raise SimViewError(f"no {js.name} + {npy.name} in {d}; run `simview explore`")
         try:
             meta = json.loads(js.read_text())
         except (ValueError, OSError) as e:
@@ -221,6 +272,7 @@ class FreeSpace:
             raise SimViewError(f"{npy}: must be a 2-D boolean grid, got {shape} {raw.dtype}")
         keys = (
             "format",
+            "floor",
             "origin_x",
             "origin_z",
             "cell",
@@ -245,7 +297,24 @@ class FreeSpace:
             cell=validate.positive(meta["cell"], f"{js}: cell"),
             floor_y=validate.finite(meta["floor_y"], f"{js}: floor_y"),
             meta={k: v for k, v in meta.items() if k not in keys},
+            floor=validate.integer(meta.get("floor", 0), f"{js}: floor", min_value=0),
         )
+
+    @classmethod
+    def load_floors(cls, path: str | os.PathLike[str]) -> list[FreeSpace]:
+        """Every floor's map in a directory: ``free_space`` then ``free_space_1``, … in order.
+
+        Raises:
+            SimViewError: as :meth:`load`; or a floor's map missing while its ``floors`` says
+                there are more.
+        """
+        d = Path(path)
+        if d.suffix in (".json", ".npy"):
+            d = d.parent
+        out = [cls.load(d)]
+        for k in range(1, out[0].floors):
+            out.append(cls.load(d, floor=k))
+        return out
 
     def to_image(
         self,
@@ -334,10 +403,14 @@ def _face_normals_y(scene: Scene) -> np.ndarray:
     return np.abs(n[:, 1]) / ln
 
 
-def _floor_level(
+def _floor_candidates(
     heights: np.ndarray, faces: np.ndarray, scene: Scene, ny: np.ndarray, cfg: FreeSpaceConfig
-) -> float | None:
-    """Most common height of horizontal surfaces with room for the robot above them."""
+) -> np.ndarray:
+    """Heights (K,) of the horizontal surfaces with room for the robot above them.
+
+    Surfaces of ``cfg.floor_categories`` when the map has any; else covered ones (something
+    above) when they are at least a tenth of them; else all.
+    """
     valid = faces >= 0
     horiz = np.zeros_like(valid)
     horiz[valid] = ny[faces[valid]] >= cfg.floor_normal_y
@@ -346,7 +419,7 @@ def _floor_level(
     clear = valid & horiz & (above - heights >= cfg.robot_height)
     covered = clear & np.isfinite(above)
     if not clear.any():
-        return None
+        return np.zeros(0)
     cand = clear
     floor_ids = set(scene.ids_of(list(cfg.floor_categories)))
     if floor_ids:
@@ -357,12 +430,34 @@ def _floor_level(
             cand = sem
     if cand is clear and covered.sum() >= 0.1 * clear.sum():
         cand = covered
-    h = heights[cand]
-    bins = np.floor(h / cfg.step).astype(np.int64)
+    return np.asarray(heights[cand])
+
+
+def _level_at_mode(h: np.ndarray, step: float) -> tuple[float, int]:
+    """(median height near the most common ``step`` bin, candidates in that bin)."""
+    bins = np.floor(h / step).astype(np.int64)
     vals, counts = np.unique(bins, return_counts=True)
-    best = vals[np.argmax(counts)]  # ties → the lowest level
-    sel = h[np.abs(h - (best + 0.5) * cfg.step) <= cfg.step]
-    return float(np.median(sel))
+    k = int(np.argmax(counts))  # ties → the lowest level
+    best = vals[k]
+    sel = h[np.abs(h - (best + 0.5) * step) <= step]
+    return float(np.median(sel)), int(counts[k])
+
+
+def _floor_levels(cand: np.ndarray, cfg: FreeSpaceConfig) -> list[float]:
+    """Floor heights, most common first (module docstring, step 1)."""
+    if len(cand) == 0:
+        return []
+    first, n_first = _level_at_mode(cand, cfg.step)
+    levels = [first]
+    cell_area = cfg.cell * cfg.cell
+    rest = cand[np.abs(cand - first) >= cfg.robot_height]
+    while len(rest):
+        level, n = _level_at_mode(rest, cfg.step)
+        if n * cell_area < MIN_FLOOR_AREA or n < MIN_FLOOR_SHARE * n_first:
+            break
+        levels.append(level)
+        rest = rest[np.abs(rest - level) >= cfg.robot_height]
+    return levels
 
 
 def _obstacle_cells(
@@ -421,22 +516,82 @@ def _robot_disk(radius: float, cell: float) -> np.ndarray:
     return (gap[:, None] ** 2 + gap[None, :] ** 2) <= radius * radius
 
 
-def compute_free_space(scene: Scene, cfg: FreeSpaceConfig | None = None) -> FreeSpace:
-    """Free-space map of a scene (see the module docstring for the rule).
+def compute_floors(scene: Scene, cfg: FreeSpaceConfig | None = None) -> list[FreeSpace]:
+    """Free-space map of every floor of a scene (see the module docstring for the rule).
 
     Args:
         scene: the semantic map (metres, y up).
         cfg: robot and grid parameters.
 
     Returns:
-        :class:`FreeSpace` holding only the largest connected free region.
+        One :class:`FreeSpace` per floor, lowest first (``floor`` 0, 1, …), each holding only
+        its largest connected free region; all share one grid (origin, shape, cell). With more
+        than one floor, each map's ``meta["floors"]`` is their number.
 
     Raises:
         SimViewError: when no cell of the scene fits the robot.
     """
+    maps = _compute_levels(scene, cfg or FreeSpaceConfig())
+    return _numbered(sorted(maps, key=lambda m: m.floor_y))
+
+
+def compute_free_space(scene: Scene, cfg: FreeSpaceConfig | None = None) -> FreeSpace:
+    """Free-space map of a scene's main floor: the level with the most floor surface.
+
+    For a one-floor scene this is its floor; :func:`compute_floors` gives every floor.
+
+    Args:
+        scene: the semantic map (metres, y up).
+        cfg: robot and grid parameters.
+
+    Returns:
+        :class:`FreeSpace` holding only the largest connected free region (``floor`` is its
+        index among the scene's floors, lowest first).
+
+    Raises:
+        SimViewError: when no cell of the scene fits the robot.
+    """
+    maps = _compute_levels(scene, cfg or FreeSpaceConfig())
+    main = maps[0]
+    return next(
+        m for m in _numbered(sorted(maps, key=lambda m: m.floor_y)) if m.floor_y == main.floor_y
+    )
+
+
+def _numbered(maps: list[FreeSpace]) -> list[FreeSpace]:
+    """Maps with their floor index (lowest first) and, when several, the number of floors."""
+    n = len(maps)
+    extra: dict[str, object] = {"floors": n} if n > 1 else {}
+    return [
+        FreeSpace(m.grid, m.origin_x, m.origin_z, m.cell, m.floor_y, {**m.meta, **extra}, k)
+        for k, m in enumerate(maps)
+    ]
+
+
+def floor_of(
+    floors: Sequence[FreeSpace], y: float, tolerance: float = FLOOR_TOLERANCE
+) -> FreeSpace:
+    """The floor something at height ``y`` stands on: the highest with ``floor_y <= y + tolerance``.
+
+    Args:
+        floors: the maps of a scene's floors (any order; not empty).
+        y: an object's lowest point (its ``bounds_min`` y) or a camera's height, metres.
+        tolerance: how far an object may sink below its floor (default :data:`FLOOR_TOLERANCE`).
+
+    Returns:
+        That floor's map; the lowest floor when ``y`` is below all of them.
+    """
+    if not floors:
+        raise SimViewError("no floor: the free-space map list is empty")
+    order = sorted(floors, key=lambda m: m.floor_y)
+    below = [m for m in order if m.floor_y <= y + tolerance]
+    return below[-1] if below else order[0]
+
+
+def _compute_levels(scene: Scene, cfg: FreeSpaceConfig) -> list[FreeSpace]:
+    """Maps of the floor levels, most common level first (floor index not yet set)."""
     from scipy import ndimage
 
-    cfg = cfg or FreeSpaceConfig()
     lo, hi = scene.bounds
     cell = cfg.cell
     pad = cell  # one blocked cell of margin all round
@@ -452,31 +607,45 @@ def compute_free_space(scene: Scene, cfg: FreeSpaceConfig | None = None) -> Free
     zs = origin_z + (rr.ravel() + 0.5) * cell
     heights, faces = _column_hits(scene, xs, zs, float(hi[1]) + 1.0, cfg.max_hits)
     ny = _face_normals_y(scene)
-    level = _floor_level(heights, faces, scene, ny, cfg)
+    levels = _floor_levels(_floor_candidates(heights, faces, scene, ny, cfg), cfg)
     no_space = SimViewError(
         f"scene {scene.name!r} has no free space: no floor cell fits a robot of radius "
         f"{cfg.robot_radius} m and height {cfg.robot_height} m; check that the scene has a floor "
         "and open space (y up, metres)"
     )
-    if level is None:
-        raise no_space
     valid = faces >= 0
     horiz = np.zeros_like(valid)
     horiz[valid] = ny[faces[valid]] >= cfg.floor_normal_y
-    on_level = valid & horiz & (np.abs(np.nan_to_num(heights, nan=np.inf) - level) <= cfg.step)
-    floor_ok = on_level.any(axis=1).reshape(rows, cols)
-    obst = _obstacle_cells(
-        scene, level + cfg.step, level + cfg.robot_height, (origin_x, origin_z), (rows, cols), cell
-    )
-    blocked = obst | ~floor_ok
-    blocked[0, :] = blocked[-1, :] = True
-    blocked[:, 0] = blocked[:, -1] = True
-    free = ~ndimage.binary_dilation(blocked, structure=_robot_disk(cfg.robot_radius, cell))
-    labels, n = ndimage.label(free)
-    if n == 0:
+    hz = np.nan_to_num(heights, nan=np.inf)
+    disk = _robot_disk(cfg.robot_radius, cell)
+    maps: list[FreeSpace] = []
+    for k, level in enumerate(levels):
+        on_level = valid & horiz & (np.abs(hz - level) <= cfg.step)
+        floor_ok = on_level.any(axis=1).reshape(rows, cols)
+        obst = _obstacle_cells(
+            scene,
+            level + cfg.step,
+            level + cfg.robot_height,
+            (origin_x, origin_z),
+            (rows, cols),
+            cell,
+        )
+        blocked = obst | ~floor_ok
+        blocked[0, :] = blocked[-1, :] = True
+        blocked[:, 0] = blocked[:, -1] = True
+        free = ~ndimage.binary_dilation(blocked, structure=disk)
+        labels, n = ndimage.label(free)
+        if n == 0:
+            if k == 0:
+                raise no_space
+            continue
+        sizes = np.bincount(labels.ravel())[1:]
+        keep = int(np.argmax(sizes)) + 1
+        if k > 0 and sizes[keep - 1] * cell * cell < MIN_FLOOR_AREA:
+            continue
+        grid = labels == keep
+        meta: dict[str, object] = {"scene": scene.name, "config": asdict(cfg), "regions": int(n)}
+        maps.append(FreeSpace(grid, origin_x, origin_z, cell, level, meta))
+    if not maps:
         raise no_space
-    sizes = np.bincount(labels.ravel())[1:]
-    keep = int(np.argmax(sizes)) + 1
-    grid = labels == keep
-    meta: dict[str, object] = {"scene": scene.name, "config": asdict(cfg), "regions": int(n)}
-    return FreeSpace(grid, origin_x, origin_z, cell, level, meta)
+    return maps
