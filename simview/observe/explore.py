@@ -1,10 +1,12 @@
 """Explore a scene: grid points over free space, headings at each, crops (SimView §III-A-1/2).
 
 At each point on a grid over the free space the camera turns through the headings (and pitches)
-and every visible instance becomes a square crop.
+and every visible instance becomes a square crop. A scene of several floors is explored on each
+(:func:`simview.observe.freespace.compute_floors`): the camera stands ``camera_height`` above
+the floor of its point; points are numbered floor by floor, lowest first.
 
-Frames are ordered by point (row-major over the grid: z, then x), then heading (yaw 0, 360/n, …;
-yaw 0 looks along -z, positive yaw turns left), then pitch. Crops are named
+Frames are ordered by floor, then point (row-major over the grid: z, then x), then heading
+(yaw 0, 360/n, …; yaw 0 looks along -z, positive yaw turns left), then pitch. Crops are named
 ``crops/{frame_id:06d}_{instance_id}.png``; rows are in frame order, then instance id, so the
 table is the same whatever the number of worker processes.
 """
@@ -26,7 +28,7 @@ import numpy as np
 from simview import validate
 from simview.errors import SimViewError
 from simview.observe.crops import CropConfig, crop_square, detect
-from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space
+from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_floors
 from simview.observe.table import ObservationRecord, ObservationWriter, instances_json, write_png
 from simview.render.camera import Camera, Pose
 from simview.render.raycast import Renderer
@@ -168,13 +170,20 @@ class FrameTask:
 
 
 def frame_tasks(
-    points: np.ndarray, point_ids: Sequence[int] | np.ndarray, floor_y: float, cfg: ExploreConfig
+    points: np.ndarray,
+    point_ids: Sequence[int] | np.ndarray,
+    floor_y: float | np.ndarray,
+    cfg: ExploreConfig,
 ) -> list[FrameTask]:
-    """Frames for the given points (order: point, heading, pitch)."""
+    """Frames for the given points (order: point, heading, pitch).
+
+    ``floor_y`` is the floor height of all points, or (N,) one per point of ``points``.
+    """
     tasks: list[FrameTask] = []
-    y = floor_y + cfg.camera_height
+    ys = np.broadcast_to(np.asarray(floor_y, np.float64), (len(points),)) + cfg.camera_height
     for pid in point_ids:
         x, z = points[pid]
+        y = float(ys[pid])
         for h in range(cfg.headings):
             yaw = 360.0 * h / cfg.headings
             for pitch in cfg.pitches:
@@ -257,7 +266,7 @@ def explore(
     scene_dir: str | os.PathLike[str] | None = None,
     overwrite: bool = False,
     progress: bool = False,
-    free_space: FreeSpace | None = None,
+    free_space: FreeSpace | Sequence[FreeSpace] | None = None,
 ) -> ExploreResult:
     """Explore a scene and write an observation directory (see docs/contracts.md).
 
@@ -268,7 +277,8 @@ def explore(
         scene_dir: where the scene was loaded from (recorded in instances/summary JSON).
         overwrite: clear a previous run's outputs in ``out_dir``.
         progress: show a tqdm progress bar.
-        free_space: a precomputed map (else computed with ``cfg.free_space``).
+        free_space: a precomputed map, or one per floor (else every floor's, computed with
+            ``cfg.free_space``).
 
     Returns:
         :class:`ExploreResult`.
@@ -283,19 +293,35 @@ def explore(
     writer = ObservationWriter(out_dir, overwrite=overwrite, compress_level=cfg.compress_level)
     try:
         out = writer.dir
-        fs = free_space if free_space is not None else compute_free_space(scene, cfg.free_space)
+        if free_space is None:
+            floors = compute_floors(scene, cfg.free_space)
+        elif isinstance(free_space, FreeSpace):
+            floors = [free_space]
+        else:
+            floors = list(free_space)
+        fs = floors[0]
         t_fs = time.perf_counter() - t0
-        points = exploration_points(fs, cfg.spacing)
+        per_floor = [exploration_points(f, cfg.spacing) for f in floors]
+        points = np.concatenate(per_floor) if len(floors) > 1 else per_floor[0]
+        point_floor = np.repeat(np.arange(len(floors)), [len(p) for p in per_floor])
         if len(points) == 0:
+            area = sum(f.area_m2 for f in floors)
             raise SimViewError(
-                f"no exploration point: the free region of {scene.name!r} ({fs.area_m2:.2f} m²) "
+                f"no exploration point: the free region of {scene.name!r} ({area:.2f} m²) "
                 f"holds no point of a {cfg.spacing} m grid; use a smaller --spacing"
             )
         used = select_points(len(points), cfg.max_points, cfg.seed)
-        fs.save(out)
         unused = np.setdiff1d(np.arange(len(points)), used)
-        fs.save_png(out / "free_space.png", points[used], extra_points=points[unused])
-        tasks = frame_tasks(points, used, fs.floor_y, cfg)
+        for k, f in enumerate(floors):
+            f.save(out)
+            mine = point_floor == k
+            f.save_png(
+                out / f"{f.stem}.png",
+                points[used[mine[used]]],
+                extra_points=points[unused[mine[unused]]],
+            )
+        floor_ys = np.array([f.floor_y for f in floors])[point_floor]
+        tasks = frame_tasks(points, used, floor_ys, cfg)
         log.info("%d points, %d frames", len(used), len(tasks))
         t1 = time.perf_counter()
         bar = tqdm(
@@ -342,6 +368,19 @@ def explore(
             "crops_per_s": round(len(recs_all) / max(t_render, 1e-9), 3),
             "config": _config_json(cfg),
         }
+        if len(floors) > 1:
+            frames_of = Counter(int(point_floor[t.point_id]) for t in tasks)
+            summary["floors"] = [
+                {
+                    "floor": k,
+                    "floor_y": f.floor_y,
+                    "free_area_m2": round(f.area_m2, 3),
+                    "points": int((point_floor[used] == k).sum()),
+                    "points_total": int((point_floor == k).sum()),
+                    "frames": frames_of.get(k, 0),
+                }
+                for k, f in enumerate(floors)
+            ]
         writer.finish(instances=instances_json(scene, scene_dir), summary=summary)
     except BaseException:
         writer.abort()

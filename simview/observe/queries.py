@@ -17,6 +17,10 @@ number of workers), until ``per_instance`` views are kept or ``max_attempts`` ca
   object is rendered alone with the same camera) ≥ ``min_visibility``.
 
 The crop of a query is cut exactly like an observation crop (:mod:`simview.observe.crops`).
+
+In a scene of several floors, an instance's views are drawn on its floor
+(:func:`simview.observe.freespace.floor_of` its lowest point): in that floor's free space, the
+camera height above that floor, away from that floor's exploration points.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from simview import validate
 from simview.errors import SimViewError
 from simview.observe.crops import CropConfig, crop_square, detect, square_box
 from simview.observe.explore import exploration_points
-from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space
+from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_floors, floor_of
 from simview.observe.table import (
     ObservationRecord,
     ObservationWriter,
@@ -179,9 +183,23 @@ _W: dict[str, object] = {}
 
 
 def _init_worker(
-    scene: Scene, fs: FreeSpace, points: np.ndarray, cfg: QueryConfig, out_dir: Path
+    scene: Scene,
+    floors: list[FreeSpace],
+    points: list[np.ndarray],
+    cfg: QueryConfig,
+    out_dir: Path,
 ) -> None:
-    _W.update(renderer=Renderer(scene), scene=scene, fs=fs, points=points, cfg=cfg, dir=out_dir)
+    _W.update(
+        renderer=Renderer(scene), scene=scene, floors=floors, points=points, cfg=cfg, dir=out_dir
+    )
+
+
+def instance_floor(scene: Scene, floors: list[FreeSpace], instance_id: int) -> int:
+    """Index in ``floors`` of the floor an instance stands on (its lowest point's floor)."""
+    if len(floors) == 1:
+        return 0
+    fs = floor_of(floors, float(scene.instances[instance_id].bounds_min[1]))
+    return next(k for k, f in enumerate(floors) if f is fs)
 
 
 def sample_views(
@@ -265,10 +283,15 @@ def sample_views(
 def _do_instance(
     instance_id: int,
 ) -> tuple[int, list[tuple[QueryView, str, str]], int, dict[str, int]]:
-    scene, fs, points, cfg, out_dir = (_W[k] for k in ("scene", "fs", "points", "cfg", "dir"))
-    assert isinstance(scene, Scene) and isinstance(fs, FreeSpace) and isinstance(cfg, QueryConfig)
-    assert isinstance(points, np.ndarray) and isinstance(out_dir, Path)
-    kept, attempts, rejected = sample_views(scene, instance_id, fs, points, cfg, _W["renderer"])
+    scene, floors, points, cfg, out_dir = (
+        _W[k] for k in ("scene", "floors", "points", "cfg", "dir")
+    )
+    assert isinstance(scene, Scene) and isinstance(floors, list) and isinstance(cfg, QueryConfig)
+    assert isinstance(points, list) and isinstance(out_dir, Path)
+    k = instance_floor(scene, floors, instance_id)
+    kept, attempts, rejected = sample_views(
+        scene, instance_id, floors[k], points[k], cfg, _W["renderer"]
+    )
     out = []
     for k, (view, rgb) in enumerate(kept):
         name = f"{instance_id}_{k:03d}"
@@ -300,6 +323,34 @@ def exploration_points_for(
             pts.append(exploration_points(fs, float(conf["spacing"])))
             src += f" + its exploration grid (spacing {conf['spacing']} m)"
     return np.unique(np.concatenate(pts), axis=0), src
+
+
+def exploration_points_per_floor(
+    floors: list[FreeSpace], obs_dir: str | os.PathLike[str] | None, spacing: float
+) -> tuple[list[np.ndarray], str]:
+    """:func:`exploration_points_for` of each floor (camera positions go to the floor below).
+
+    With one floor, exactly ``[exploration_points_for(floor, obs_dir, spacing)]``.
+    """
+    if len(floors) == 1:
+        pts, src = exploration_points_for(floors[0], obs_dir, spacing)
+        return [pts], src
+    if obs_dir is None:
+        grids = [exploration_points(f, spacing) for f in floors]
+        return grids, f"exploration grid of each floor, spacing {spacing} m"
+    t = read_observations(obs_dir)
+    xz = np.stack([t.array("pos_x"), t.array("pos_z")], axis=1).astype(np.float64)
+    on = np.array([floor_of(floors, float(y), 0.0).floor for y in t.array("pos_y")], np.int64)
+    out = [[xz[on == f.floor]] for f in floors]
+    src = f"camera positions in {Path(obs_dir).resolve()}"
+    summ = Path(obs_dir) / "summary.json"
+    if summ.is_file():
+        conf = json.loads(summ.read_text()).get("config") or {}
+        if "spacing" in conf:
+            for pts, f in zip(out, floors, strict=True):
+                pts.append(exploration_points(f, float(conf["spacing"])))
+            src += f" + its exploration grid (spacing {conf['spacing']} m)"
+    return [np.unique(np.concatenate(p), axis=0) for p in out], src
 
 
 def make_queries(
@@ -339,10 +390,10 @@ def make_queries(
     try:
         out = writer.dir
         if obs_dir is not None and (Path(obs_dir) / "free_space.json").is_file():
-            fs = FreeSpace.load(obs_dir)
+            floors = FreeSpace.load_floors(obs_dir)
         else:
-            fs = compute_free_space(scene, cfg.free_space)
-        points, points_from = exploration_points_for(fs, obs_dir, cfg.spacing)
+            floors = compute_floors(scene, cfg.free_space)
+        points, points_from = exploration_points_per_floor(floors, obs_dir, cfg.spacing)
         ids = scene.ids_of(list(cfg.categories))
         if not ids:
             raise SimViewError(
@@ -355,7 +406,7 @@ def make_queries(
         )
         try:
             if cfg.workers == 1 or len(ids) < 2:
-                _init_worker(scene, fs, points, cfg, out)
+                _init_worker(scene, floors, points, cfg, out)
                 try:
                     for iid in ids:
                         _, views, att, rej = _do_instance(iid)
@@ -366,7 +417,9 @@ def make_queries(
             else:
                 ctx = mp.get_context("fork")
                 with ctx.Pool(
-                    cfg.workers, initializer=_init_worker, initargs=(scene, fs, points, cfg, out)
+                    cfg.workers,
+                    initializer=_init_worker,
+                    initargs=(scene, floors, points, cfg, out),
                 ) as pool:
                     for iid, views, att, rej in pool.imap(_do_instance, ids):
                         results[iid] = (views, att, rej)
@@ -417,9 +470,17 @@ def make_queries(
                 f"no valid goal view for any of {len(ids)} goal instances of {scene.name!r} in "
                 f"{cfg.max_attempts} attempts each; check the free space and object sizes"
             )
-        fs.save(out)
-        cams = np.array([[r.position[0], r.position[2]] for r in writer.records])
-        fs.save_png(out / "free_space.png", cams, extra_points=points)
+        on_floor = {iid: instance_floor(scene, floors, iid) for iid in ids}
+        for k, fs in enumerate(floors):
+            fs.save(out)
+            cams = np.array(
+                [
+                    [r.position[0], r.position[2]]
+                    for r in writer.records
+                    if on_floor[r.instance_id] == k
+                ]
+            ).reshape(-1, 2)
+            fs.save_png(out / f"{fs.stem}.png", cams, extra_points=points[k])
         summary: dict[str, object] = {
             "scene": scene.name,
             "scene_dir": str(Path(scene_dir).resolve()) if scene_dir is not None else None,
@@ -430,7 +491,7 @@ def make_queries(
             "shortfall": shortfall,
             "attempts": attempts_total,
             "rejected": rejected_total,
-            "exploration_points": int(len(points)),
+            "exploration_points": int(sum(len(p) for p in points)),
             "exploration_points_from": points_from,
             "distance": (
                 "horizontal (x-z) distance from the camera to the object's bounding-box centre"
@@ -438,6 +499,17 @@ def make_queries(
             "seconds": round(time.perf_counter() - t0, 3),
             "config": asdict(cfg),
         }
+        if len(floors) > 1:
+            summary["floors"] = [
+                {
+                    "floor": k,
+                    "floor_y": fs.floor_y,
+                    "instances": [i for i in ids if on_floor[i] == k],
+                    "queries": sum(len(results[i][0]) for i in ids if on_floor[i] == k),
+                    "exploration_points": int(len(points[k])),
+                }
+                for k, fs in enumerate(floors)
+            ]
         writer.finish(instances=instances_json(scene, scene_dir), summary=summary)
     except BaseException:
         writer.abort()
