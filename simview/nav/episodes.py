@@ -13,6 +13,10 @@ episodes do not depend on the others. Goal images are rendered like ``simview qu
 (:func:`simview.observe.queries.sample_views`, away from the exploration points) or drawn from
 an existing query directory (``queries_dir``). The episode directory (docs/navigation.md) holds
 ``episodes.json``, ``regions.npz``, ``free_space.npy/json/png``, ``images/`` and ``crops/``.
+
+In a home of several floors an instance's episodes start on its floor
+(:func:`simview.nav.goal.instance_floor`), whose map holds its goal region; each episode row
+then records its ``floor`` and the directory holds every floor's map (``free_space_{k}.*``).
 """
 
 from __future__ import annotations
@@ -33,10 +37,16 @@ from simview import validate
 from simview.errors import SimViewError
 from simview.io import StagedDir, atomic_write, write_png
 from simview.nav.astar import distance_field
-from simview.nav.goal import GoalConfig, goal_region, instance_triangles, surface_distance_xz
+from simview.nav.goal import (
+    GoalConfig,
+    goal_region,
+    instance_floor,
+    instance_triangles,
+    surface_distance_xz,
+)
 from simview.observe.crops import crop_square, square_box
-from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space
-from simview.observe.queries import QueryConfig, exploration_points_for, sample_views
+from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_floors
+from simview.observe.queries import QueryConfig, exploration_points_per_floor, sample_views
 from simview.observe.table import read_queries
 from simview.render.raycast import Renderer
 from simview.scene.hm3d_io import load_scene
@@ -97,6 +107,7 @@ class Episode:
         goal_crop: absolute path of its square object crop (what retrieval embeds).
         geodesic_distance: shortest-path length from the start to the goal region, metres.
         start_distance: horizontal distance from the start to the object's surface, metres.
+        floor: the floor of the start and the goal (0 = the lowest).
     """
 
     episode_id: int
@@ -108,6 +119,7 @@ class Episode:
     goal_crop: str
     geodesic_distance: float
     start_distance: float
+    floor: int = 0
 
 
 # ------------------------------------------------------------------------------- homes
@@ -115,13 +127,26 @@ class Episode:
 
 @dataclass
 class Home:
-    """What episodes are made on: the scene, its free-space map and exploration points."""
+    """What episodes are made on: the scene, its floors' free-space maps and exploration points.
+
+    Attributes:
+        scene: the map.
+        scene_dir: where it was loaded from.
+        floors: one free-space map per floor, lowest first.
+        obs_dir: the observation directory, if any.
+        points: (N, 2) exploration points (x, z) of each floor.
+    """
 
     scene: Scene
     scene_dir: Path
-    free_space: FreeSpace
+    floors: list[FreeSpace]
     obs_dir: Path | None
-    points: np.ndarray
+    points: list[np.ndarray]
+
+    @property
+    def free_space(self) -> FreeSpace:
+        """The map of floor 0."""
+        return self.floors[0]
 
 
 def load_home(home: Path) -> Home:
@@ -147,15 +172,15 @@ def load_home(home: Path) -> Home:
                 "the scene mesh — pass the scene directory instead"
             )
         scene = load_scene(sd)
-        fs = FreeSpace.load(h)
+        floors = FreeSpace.load_floors(h)
         obs = h if (h / "observations.parquet").is_file() else None
-        pts, _ = exploration_points_for(fs, obs, 0.30)
-        return Home(scene, Path(sd).resolve(), fs, obs, pts)
+        pts, _ = exploration_points_per_floor(floors, obs, 0.30)
+        return Home(scene, Path(sd).resolve(), floors, obs, pts)
     if h.is_dir() and any(h.glob("*.semantic.txt")):
         scene = load_scene(h)
-        fs = compute_free_space(scene, FreeSpaceConfig())
-        pts, _ = exploration_points_for(fs, None, 0.30)
-        return Home(scene, h, fs, None, pts)
+        floors = compute_floors(scene, FreeSpaceConfig())
+        pts, _ = exploration_points_per_floor(floors, None, 0.30)
+        return Home(scene, h, floors, None, pts)
     raise SimViewError(
         f"{h} is neither an observation directory (free_space.json + instances.json from "
         "`simview explore`) nor a scene directory (NAME.semantic.txt)"
@@ -182,6 +207,9 @@ EPISODE_FILES = (
     "free_space.npy",
     "free_space.json",
     "free_space.png",
+    "free_space_*.npy",
+    "free_space_*.json",
+    "free_space_*.png",
     "images/*.png",
     "crops/*.png",
 )
@@ -194,6 +222,9 @@ EPISODE_ENTRIES = (
     "free_space.npy",
     "free_space.json",
     "free_space.png",
+    "free_space_*.npy",
+    "free_space_*.json",
+    "free_space_*.png",
     "images",
     "crops",
 )
@@ -243,7 +274,8 @@ def make_episodes(
     stage = _stage(out_dir, overwrite)
     out = stage.tmp
     try:
-        scene, fs = h.scene, h.free_space
+        scene, floors = h.scene, h.floors
+        several = len(floors) > 1
         renderer = Renderer(scene)
         ids = scene.ids_of(list(cfg.categories))
         if not ids:
@@ -258,6 +290,7 @@ def make_episodes(
         )
         for iid in ids:
             cat = scene.category_of(iid)
+            fs = instance_floor(scene, floors, iid)
             region = goal_region(scene, fs, iid, renderer, cfg.goal)
             regions[str(iid)] = region.astype(np.int32)
             if len(region) == 0:
@@ -284,7 +317,7 @@ def make_episodes(
                     pool[int(k)] for k in sel
                 ]
             else:
-                kept, _, _ = sample_views(scene, iid, fs, h.points, qcfg, renderer)
+                kept, _, _ = sample_views(scene, iid, fs, h.points[fs.floor], qcfg, renderer)
                 if not kept:
                     skipped.append({"instance_id": iid, "category": cat, "reason": "no goal view"})
                     continue
@@ -316,6 +349,7 @@ def make_episodes(
                         "start_distance": float(
                             surface_distance_xz(np.array([[x, z]], float), tri)[0]
                         ),
+                        **({"floor": fs.floor} if several else {}),
                     }
                 )
         if not episodes:
@@ -323,9 +357,16 @@ def make_episodes(
                 f"no episode could be made on {scene.name!r}: {len(skipped)} goal instances "
                 f"skipped ({', '.join(sorted({s['reason'] for s in skipped}))})"
             )
-        fs.save(out)
-        starts = np.array([[e["start_position"][0], e["start_position"][2]] for e in episodes])
-        fs.save_png(out / "free_space.png", starts)
+        for fs in floors:
+            starts = np.array(
+                [
+                    [e["start_position"][0], e["start_position"][2]]
+                    for e in episodes
+                    if e.get("floor", 0) == fs.floor
+                ]
+            ).reshape(-1, 2)
+            fs.save(out)
+            fs.save_png(out / f"{fs.stem}.png", starts)
         buf = _npz_bytes(regions)
         atomic_write(out / "regions.npz", buf)
         doc: dict[str, Any] = {
@@ -359,6 +400,15 @@ def make_episodes(
             "seconds": round(time.perf_counter() - t0, 3),
             "episodes": episodes,
         }
+        if several:
+            doc["definitions"]["floor"] = (
+                "the floor of the start and the goal instance (0 = the lowest); an instance is on "
+                "the floor just below its lowest point"
+            )
+            doc["floors"] = [
+                {"floor": f.floor, "floor_y": f.floor_y, "free_area_m2": round(f.area_m2, 3)}
+                for f in floors
+            ]
         atomic_write(out / "episodes.json", json.dumps(doc, indent=1) + "\n")
     except BaseException:
         stage.abort()
@@ -381,8 +431,9 @@ class EpisodeSet:
         dir: the directory.
         doc: the ``episodes.json`` document.
         episodes: the episodes.
-        free_space: the free-space map the episodes were made on.
-        regions: instance id → (n, 2) goal-region cells.
+        free_space: the free-space map the episodes were made on (floor 0).
+        regions: instance id → (n, 2) goal-region cells (on the instance's floor).
+        floors: every floor's map, lowest first (``floors[0]`` is ``free_space``).
     """
 
     dir: Path
@@ -390,6 +441,11 @@ class EpisodeSet:
     episodes: list[Episode]
     free_space: FreeSpace
     regions: dict[int, np.ndarray]
+    floors: list[FreeSpace] = field(default_factory=list)
+
+    def floor_map(self, episode: Episode) -> FreeSpace:
+        """The map of an episode's floor."""
+        return self.floors[episode.floor] if self.floors else self.free_space
 
     @property
     def scene(self) -> str:
@@ -414,7 +470,7 @@ def load_episodes(ep_dir: Path) -> EpisodeSet:
         raise SimViewError(f"{p}: not valid JSON ({e})") from None
     if doc.get("format") != FORMAT:
         raise SimViewError(f"{p}: format {doc.get('format')!r} is not {FORMAT!r}")
-    fs = FreeSpace.load(d)
+    floors = FreeSpace.load_floors(d)
     regions: dict[int, np.ndarray] = {}
     if (d / "regions.npz").is_file():
         with np.load(d / "regions.npz") as z:
@@ -432,13 +488,16 @@ def load_episodes(ep_dir: Path) -> EpisodeSet:
                 goal_crop=str((d / row["goal_crop"]).resolve()),
                 geodesic_distance=float(row["geodesic_distance"]),
                 start_distance=float(row.get("start_distance", math.nan)),
+                floor=validate.integer(
+                    row.get("floor", 0), "floor", min_value=0, max_value=len(floors) - 1
+                ),
             )
-        except (KeyError, TypeError, ValueError) as err:
+        except (KeyError, TypeError, ValueError, SimViewError) as err:
             raise SimViewError(
                 f"{p}: malformed episode {row.get('episode_id')!r} ({err})"
             ) from None
         x, _, z = ep.start_position
-        if not bool(fs.is_free(x, z)):
+        if not bool(floors[ep.floor].is_free(x, z)):
             raise SimViewError(
                 f"{p}: episode {ep.episode_id} starts at (x={x:.2f}, z={z:.2f}), which is not in "
                 "the free space; regenerate the episodes with `simview episodes`"
@@ -448,4 +507,4 @@ def load_episodes(ep_dir: Path) -> EpisodeSet:
         eps.append(ep)
     if not eps:
         raise SimViewError(f"{p}: holds no episode")
-    return EpisodeSet(d, doc, eps, fs, regions)
+    return EpisodeSet(d, doc, eps, floors[0], regions, floors)

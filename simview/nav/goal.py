@@ -16,6 +16,9 @@ Definitions shared by episodes (:mod:`simview.nav.episodes`), navigation
 - **navigation goal** of a retrieved instance: the free cell nearest to its footprint (its
   axis-aligned bounds seen from above), up to ``max_distance``, that sees it
   (:func:`navigation_goal`).
+- **floors**: in a scene of several floors an instance is reached on its own floor
+  (:func:`simview.observe.freespace.floor_of` its lowest point, :func:`instance_floor`); the
+  robot does not change floors.
 
 Coordinates: right-handed, metres, y up. Ray casting uses a :class:`~simview.render.Renderer`;
 no image is rendered here.
@@ -25,7 +28,8 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +37,7 @@ import numpy as np
 from simview import validate
 from simview.errors import SimViewError
 from simview.memory.store import Memory
-from simview.observe.freespace import FreeSpace
+from simview.observe.freespace import FreeSpace, floor_of
 from simview.render.raycast import Renderer
 from simview.scene.hm3d_io import load_scene
 from simview.scene.types import Scene
@@ -67,6 +71,17 @@ class GoalConfig:
 
 
 # ------------------------------------------------------------------------------- geometry
+
+
+def instance_floor(scene: Scene, floors: Sequence[FreeSpace], instance_id: int) -> FreeSpace:
+    """The map of the floor an instance stands on (the floor just below its lowest point).
+
+    With one map, that map; an instance missing from the scene gets the first map.
+    """
+    ins = scene.instances.get(int(instance_id))
+    if len(floors) == 1 or ins is None:
+        return floors[0]
+    return floor_of(floors, float(ins.bounds_min[1]))
 
 
 def cell_centres(free_space: FreeSpace) -> tuple[np.ndarray, np.ndarray]:
@@ -287,7 +302,7 @@ def check_success(
 
 def navigation_goal(
     scene: Scene,
-    free_space: FreeSpace,
+    free_space: FreeSpace | Sequence[FreeSpace],
     instance_id: int,
     renderer: Renderer | None = None,
     *,
@@ -302,7 +317,8 @@ def navigation_goal(
 
     Args:
         scene: the semantic map the free-space map was computed on.
-        free_space: its free-space map (``grid`` (R, C) bool, rows = z, cols = x, True = free).
+        free_space: its free-space map (``grid`` (R, C) bool, rows = z, cols = x, True = free),
+            or the maps of its floors (the instance's floor is used, :func:`instance_floor`).
         instance_id: the retrieved instance J.
         renderer: a :class:`~simview.render.Renderer` of ``scene`` (built when None).
         camera_height: eye height above the floor in metres (default: the exploration camera's,
@@ -318,6 +334,8 @@ def navigation_goal(
         (x, floor_y, z) of the goal cell's centre in metres, or None (with a warning) when no
         free cell within ``max_distance`` sees the instance.
     """
+    if not isinstance(free_space, FreeSpace):
+        free_space = instance_floor(scene, free_space, instance_id)
     ins = scene.instances.get(int(instance_id))
     pts = instance_samples(scene, int(instance_id), n_samples, seed)
     if ins is None or len(pts) == 0:
@@ -365,15 +383,24 @@ def navigation_goal(
 
 @dataclass(frozen=True)
 class GoalContext:
-    """What goal placement needs: the scene, its free-space map and a renderer."""
+    """What goal placement needs: the scene, its free-space map(s) and a renderer.
+
+    Attributes:
+        scene: the map.
+        free_space: the map of floor 0.
+        renderer: a renderer of ``scene``.
+        floors: every floor's map, lowest first (empty: only ``free_space``).
+    """
 
     scene: Scene
     free_space: FreeSpace
     renderer: Renderer
+    floors: tuple[FreeSpace, ...] = field(default=())
 
     def goal(self, instance_id: int) -> tuple[float, float, float] | None:
-        """:func:`navigation_goal` of an instance with the default settings."""
-        return navigation_goal(self.scene, self.free_space, instance_id, self.renderer)
+        """:func:`navigation_goal` of an instance on its floor, with the default settings."""
+        maps = self.floors or (self.free_space,)
+        return navigation_goal(self.scene, maps, instance_id, self.renderer)
 
 
 def goal_context(memory: Memory) -> tuple[GoalContext | None, str]:
@@ -392,4 +419,5 @@ def goal_context(memory: Memory) -> tuple[GoalContext | None, str]:
     if fs_dir is None or not (Path(fs_dir) / "free_space.npy").is_file():
         return None, "no free-space map recorded with the observations; goals skipped"
     scene = load_scene(scene_dir)
-    return GoalContext(scene, FreeSpace.load(fs_dir), Renderer(scene, shading=False)), ""
+    floors = tuple(FreeSpace.load_floors(fs_dir))
+    return GoalContext(scene, floors[0], Renderer(scene, shading=False), floors), ""

@@ -20,6 +20,10 @@ For each episode of an episode directory (:mod:`simview.nav.episodes`):
    length of the path taken (metres). ``final_distance`` is the horizontal distance from the
    stop position to the true object's surface.
 
+In a home of several floors an episode is run on its floor's map: the robot does not change
+floors, so an instance retrieved on another floor is unreachable (the next ranked one is tried);
+each record then names its ``floor`` and each home's results add SR / SPL per floor.
+
 ``RUN_DIR/episodes.jsonl`` gets one record per episode, ``RUN_DIR/results.json`` the SR, SPL and
 final distance per home and overall (episodes pooled), with the per-query retrieval latency.
 """
@@ -46,7 +50,7 @@ from simview.memory.retrieve import retrieve
 from simview.memory.store import Memory
 from simview.nav.astar import astar, distance_field
 from simview.nav.episodes import EpisodeSet, load_episodes
-from simview.nav.goal import GoalConfig, check_success, goal_region
+from simview.nav.goal import GoalConfig, check_success, goal_region, instance_floor
 from simview.nav.metrics import spl, summarise
 from simview.observe.freespace import FreeSpace
 from simview.render.raycast import Renderer
@@ -277,29 +281,42 @@ def navigate_home(
                 f"episode {ep.episode_id} in {episodes.dir}: goal instance {ep.goal_instance_id} "
                 f"is missing from the map ({where}); regenerate the episodes for this home"
             )
-    fs = episodes.free_space
+    floors = episodes.floors or [episodes.free_space]
+    several = len(floors) > 1
     renderer = Renderer(scene, shading=False)
     say(f"[{episodes.scene}] retrieve ({cfg.label}) {len(episodes.episodes)} goal images ...")
     ranked, latency, details = _rankings(memory, [e.goal_crop for e in episodes.episodes], cfg)
     regions: dict[int, np.ndarray] = {}
 
     def region_of(iid: int) -> np.ndarray:
+        """The goal region of an instance, on its own floor's map."""
         if iid not in regions:
             regions[iid] = (
                 episodes.regions[iid]
                 if iid in episodes.regions
-                else goal_region(scene, fs, iid, renderer, cfg.goal)
+                else goal_region(scene, instance_floor(scene, floors, iid), iid, renderer, cfg.goal)
             )
         return regions[iid]
+
+    def region_on(floor: int) -> Callable[[int], np.ndarray]:
+        """Goal regions reachable on one floor: other floors' instances have none."""
+
+        def on_floor(iid: int) -> np.ndarray:
+            if several and instance_floor(scene, floors, iid).floor != floor:
+                return np.zeros((0, 2), np.int64)
+            return region_of(iid)
+
+        return on_floor
 
     true_fields: dict[int, np.ndarray] = {}
     records = []
     say(f"[{episodes.scene}] plan and follow ...")
     for ep, ids, lat in zip(episodes.episodes, ranked, latency, strict=True):
+        fs = floors[ep.floor]
         x, _, z = ep.start_position
         r, c = fs.world_to_cell(x, z)
         start = (int(r), int(c))
-        plan = plan_to_instances(fs, start, ids, region_of, cfg.max_fallback)
+        plan = plan_to_instances(fs, start, ids, region_on(ep.floor), cfg.max_fallback)
         cells = plan.cells if plan is not None else [start]
         taken = plan.length_m if plan is not None else 0.0
         fx, fz = fs.cell_to_world(*cells[-1])
@@ -334,13 +351,25 @@ def navigate_home(
                 "latency_s": lat,
                 "start_position": list(ep.start_position),
                 "path": _waypoints(fs, cells),
+                **({"floor": ep.floor} if several else {}),
             }
         )
     return records, details
 
 
 def summary(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """SR, SPL, mean final distance (``simview.nav.metrics.summarise``) plus retrieval accuracy."""
+    """SR, SPL, mean final distance (``simview.nav.metrics.summarise``) plus retrieval accuracy.
+
+    Records of several-floor homes (with a ``floor``) add ``floors``: the same per floor.
+    """
+    s = _pooled(records)
+    floors = sorted({int(r["floor"]) for r in records if "floor" in r})
+    if floors:
+        s["floors"] = {str(k): _pooled([r for r in records if r.get("floor") == k]) for k in floors}
+    return s
+
+
+def _pooled(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     s: dict[str, Any] = summarise(
         [bool(r["success"]) for r in records],
         [float(r["spl"]) for r in records],

@@ -333,8 +333,8 @@ def exploration_points_per_floor(
     With one floor, exactly ``[exploration_points_for(floor, obs_dir, spacing)]``.
     """
     if len(floors) == 1:
-        pts, src = exploration_points_for(floors[0], obs_dir, spacing)
-        return [pts], src
+        only, src = exploration_points_for(floors[0], obs_dir, spacing)
+        return [only], src
     if obs_dir is None:
         grids = [exploration_points(f, spacing) for f in floors]
         return grids, f"exploration grid of each floor, spacing {spacing} m"
@@ -347,8 +347,8 @@ def exploration_points_per_floor(
     if summ.is_file():
         conf = json.loads(summ.read_text()).get("config") or {}
         if "spacing" in conf:
-            for pts, f in zip(out, floors, strict=True):
-                pts.append(exploration_points(f, float(conf["spacing"])))
+            for mine, f in zip(out, floors, strict=True):
+                mine.append(exploration_points(f, float(conf["spacing"])))
             src += f" + its exploration grid (spacing {conf['spacing']} m)"
     return [np.unique(np.concatenate(p), axis=0) for p in out], src
 
@@ -471,16 +471,16 @@ def make_queries(
                 f"{cfg.max_attempts} attempts each; check the free space and object sizes"
             )
         on_floor = {iid: instance_floor(scene, floors, iid) for iid in ids}
-        for k, fs in enumerate(floors):
+        for fl, fs in enumerate(floors):
             fs.save(out)
             cams = np.array(
                 [
                     [r.position[0], r.position[2]]
                     for r in writer.records
-                    if on_floor[r.instance_id] == k
+                    if on_floor[r.instance_id] == fl
                 ]
             ).reshape(-1, 2)
-            fs.save_png(out / f"{fs.stem}.png", cams, extra_points=points[k])
+            fs.save_png(out / f"{fs.stem}.png", cams, extra_points=points[fl])
         summary: dict[str, object] = {
             "scene": scene.name,
             "scene_dir": str(Path(scene_dir).resolve()) if scene_dir is not None else None,
