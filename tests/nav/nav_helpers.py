@@ -64,3 +64,22 @@ def fake_memory(tmp: Path, scene_name: str, instance_ids, crops: bool = True):
                np.arange(n), recs)  # fmt: skip
     m.save(tmp / "mem")
     return tmp / "mem"
+
+
+#: Floor heights of :func:`two_storey_home` (ground floor top, upper floor top).
+STOREYS = (0.0, 2.7)
+
+
+def two_storey_home() -> Scene:
+    """Two storeys, no stairs: an 8 x 4 m ground floor (x in [0, 8]) holding a chair (id 2), and
+    over its half x < 4 an upper floor (top at y = 2.7) holding a tv (id 4) and a chair (id 5)."""
+    b = MeshBuilder("two-storey")
+    grey = b.add_material(Material(np.array([120, 120, 120], np.uint8)))
+    red = b.add_material(Material(np.array([200, 40, 40], np.uint8)))
+    blue = b.add_material(Material(np.array([40, 40, 200], np.uint8)))
+    b.add_box((4.0, -0.05, 2.0), (8.0, 0.1, 4.0), b.add_instance("floor", 0), grey)
+    b.add_box((6.5, 0.45, 2.0), (0.5, 0.9, 0.5), b.add_instance("chair", 0), red)
+    b.add_box((2.0, 2.65, 2.0), (4.0, 0.1, 4.0), b.add_instance("floor", 1), grey)
+    b.add_box((0.5, 3.2, 2.0), (0.3, 1.0, 0.6), b.add_instance("tv", 1), blue)
+    b.add_box((3.0, 3.15, 1.0), (0.5, 0.9, 0.5), b.add_instance("chair", 1), red)
+    return b.build()

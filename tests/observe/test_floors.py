@@ -48,9 +48,7 @@ def test_free_cells_of_each_floor(floors):
     assert ground.area_m2 > 2 * upper.area_m2 > 0
 
 
-def test_main_floor_is_the_largest_and_one_floor_maps_carry_no_floor_keys(
-    two_storey, room, floors
-):
+def test_main_floor_is_the_largest_and_one_floor_maps_carry_no_floor_keys(two_storey, room, floors):
     main = compute_free_space(two_storey)
     assert main.floor == 0 and main.floor_y == floors[0].floor_y
     assert np.array_equal(main.grid, floors[0].grid)
@@ -129,7 +127,9 @@ def test_exploration_visits_both_floors(explored, floors):
 
 def test_queries_keep_to_the_instances_floor(two_storey, explored, floors, tmp_path):
     obs, _, _ = explored
-    qcfg = QueryConfig(per_instance=2, size=96, workers=1, crops=CropConfig(min_area=60, min_side=8))
+    qcfg = QueryConfig(
+        per_instance=2, size=96, workers=1, crops=CropConfig(min_area=60, min_side=8)
+    )
     summ = make_queries(two_storey, tmp_path / "q", qcfg, obs_dir=obs)
     t = read_queries(tmp_path / "q")
     assert [f["floor"] for f in summ["floors"]] == [0, 1]
