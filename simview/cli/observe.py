@@ -175,7 +175,22 @@ def _explore(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     print(res.line())
+    _print_floors(res.summary)
     return 0
+
+
+def _print_floors(summary: dict[str, object]) -> None:
+    """One line per floor of a several-floor run (``summary.json``'s ``floors``)."""
+    floors = summary.get("floors")
+    if not isinstance(floors, list):
+        return
+    for f in floors:
+        counts = ", ".join(
+            f"{f[k]} {k.replace('_', ' ')}"
+            for k in ("points", "frames", "queries", "exploration_points")
+            if k in f
+        )
+        print(f"  floor {f['floor']} (y {round(f['floor_y'], 2) + 0.0:.2f} m): {counts}")
 
 
 def _queries(args: argparse.Namespace) -> int:
@@ -214,4 +229,5 @@ def _queries(args: argparse.Namespace) -> int:
         f"{len(short)} instances got fewer than {s['per_instance']} "  # type: ignore[arg-type]
         f"(see summary.json) -> {args.out}"
     )
+    _print_floors(s)
     return 0

@@ -31,11 +31,23 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--seed", type=int, default=0, help="random seed (same seed, same files)")
     g.add_argument("--out", type=Path, required=True, help="output directory")
     g.add_argument("--name", default=None, help="scene name (default: the generator's)")
+    g.add_argument(
+        "--storeys",
+        type=int,
+        choices=(1, 2),
+        default=1,
+        help="1, or 2 for a second storey on a floor slab over the first (no stairs)",
+    )
     g.set_defaults(func=_generate)
 
-    i = ss.add_parser("info", help="instances per category, floor area, triangles, bounds")
+    i = ss.add_parser("info", help="instances per category, floor area, floors, triangles, bounds")
     i.add_argument("scene", type=Path, help="scene directory or one of its files")
     i.add_argument("--up", choices=("y", "z"), default="y", help="up axis of the files (HM3D: z)")
+    i.add_argument(
+        "--no-floors",
+        action="store_true",
+        help="skip the floor levels (they need the free-space map: seconds on a large scene)",
+    )
     i.set_defaults(func=_info)
 
     r = ss.add_parser("render", help="ray-trace one view to PNG (RGB, depth, instances)")
@@ -71,10 +83,10 @@ def _print_help(parser: argparse.ArgumentParser, args: argparse.Namespace) -> in
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from simview.scene.generate import generate_home
+    from simview.scene.generate import HomeConfig, generate_home
     from simview.scene.hm3d_io import write_scene
 
-    scene = generate_home(args.seed)
+    scene = generate_home(args.seed, HomeConfig(storeys=args.storeys))
     if args.name:
         scene = replace(scene, name=args.name)
     out = write_scene(scene, args.out)
@@ -101,6 +113,8 @@ def _info(args: argparse.Namespace) -> int:
         f"max ({hi[0]:.2f}, {hi[1]:.2f}, {hi[2]:.2f}) m"
     )
     print(f"floor area {s.floor_area_m2:.1f} m^2")
+    if not args.no_floors:
+        _print_floors(scene)
     print(
         f"instances  {sum(s.instances_per_category.values())}  "
         f"(unknown-id triangles {s.unknown_triangles})"
@@ -109,6 +123,20 @@ def _info(args: argparse.Namespace) -> int:
     for cat, n in sorted(s.instances_per_category.items(), key=lambda kv: (-kv[1], kv[0])):
         print(f"  {cat:<{width}}  {n}")
     return 0
+
+
+def _print_floors(scene: Scene) -> None:
+    """The floor levels the free-space map finds: height and free area of each."""
+    from simview.observe.freespace import compute_floors
+
+    try:
+        floors = compute_floors(scene)
+    except SimViewError as e:
+        print(f"floors     none ({e})")
+        return
+    print(f"floors     {len(floors)}  (free space of the default robot)")
+    for f in floors:
+        print(f"  floor {f.floor}  y {round(f.floor_y, 2) + 0.0:.2f} m  free {f.area_m2:.1f} m^2")
 
 
 def _render(args: argparse.Namespace) -> int:

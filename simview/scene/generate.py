@@ -10,19 +10,25 @@ The steps, one module each: the floor plan (:mod:`.layout`), the walls, doors, f
 ceilings (:mod:`.structure`), what each room holds (:mod:`.programmes`, a table), the groups of
 pieces (:mod:`.pieces`) and where they fit (:mod:`.placement`).
 
+With ``HomeConfig(storeys=2)`` a second storey of the same footprint, planned and furnished
+like a home of its own, stands on a floor slab over the first (:func:`stack_storeys`; no stairs:
+the robot explores each floor on its own). Its floor is at y = ``wall_height`` + :data:`SLAB`.
+
 Coordinates: right-handed, metres, y up, floor at y = 0. The home occupies x, z >= 0.
 Only ``numpy.random.default_rng`` drives the randomness: the same seed gives identical arrays.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+from typing import Any
 
 import numpy as np
 
 from simview.errors import SimViewError
 from simview.scene import furniture as fu
-from simview.scene.builder import MeshBuilder
+from simview.scene.builder import MeshBuilder, instance_color
 from simview.scene.home_config import HomeConfig
 from simview.scene.layout import (
     Door,
@@ -36,18 +42,21 @@ from simview.scene.pieces import PieceFactory
 from simview.scene.placement import Furnisher
 from simview.scene.programmes import TOP_UPS, PlannedItem, RoomShape, plan_room, top_up_item
 from simview.scene.structure import build_structure
-from simview.scene.types import Scene
+from simview.scene.types import Instance, Scene
 
-__all__ = ["Door", "HomeConfig", "Room", "generate_home"]
+__all__ = ["SLAB", "Door", "HomeConfig", "Room", "generate_home", "stack_storeys"]
 
 log = logging.getLogger(__name__)
 
 #: Goal categories topped up when the programmes plan too few, in this order.
 _TOP_UP_ORDER = ("bed", "toilet", "couch", "tv", "chair", "plant")
 
+#: Thickness in metres of the floor slab between storeys (the ceiling below + the floor above).
+SLAB = 0.1
+
 
 def generate_home(seed: int, cfg: HomeConfig | None = None) -> Scene:
-    """Generate a furnished single-floor home.
+    """Generate a furnished home of one storey (or two, ``cfg.storeys``).
 
     Args:
         seed: the home's seed; the same seed (and config) gives identical arrays.
@@ -58,7 +67,9 @@ def generate_home(seed: int, cfg: HomeConfig | None = None) -> Scene:
         :class:`Scene` named ``home-{seed:04d}``: metres, y up, floor at y = 0; one instance per
         wall piece, door frame, room floor and room ceiling (region = room index) and per
         furniture object. ``meta`` holds ``seed``, ``rooms`` (kind and rectangle per room),
-        ``doors`` and ``floor_area`` (m²).
+        ``doors`` and ``floor_area`` (m²). A two-storey home also has ``storeys`` (2) and
+        ``floors`` (``storey``, ``floor_y`` per storey); its rooms and doors name their
+        ``storey`` and the upper rooms' indices (and regions) follow the lower ones.
 
     Raises:
         SimViewError: when the seed is negative or no layout satisfies the config.
@@ -66,22 +77,35 @@ def generate_home(seed: int, cfg: HomeConfig | None = None) -> Scene:
     if int(seed) < 0:
         raise SimViewError(f"seed must be >= 0, got {seed}")
     cfg = cfg or HomeConfig()
+    lower, footprint = _storey(int(seed), cfg, 0, None)
+    if cfg.storeys == 1:
+        return lower
+    upper, _ = _storey(int(seed), cfg, 1, footprint)
+    return stack_storeys(lower, upper, cfg.wall_height + SLAB)
+
+
+def _storey(
+    seed: int, cfg: HomeConfig, storey: int, footprint: tuple[float, float] | None
+) -> tuple[Scene, tuple[float, float]]:
+    """The first attempt at one storey that succeeds, and its footprint (width, depth)."""
     mins = dict(cfg.min_goal_counts)
     for attempt in range(cfg.max_attempts):
-        rng = np.random.default_rng([int(seed), attempt])
+        key = [seed, attempt] if storey == 0 else [seed, attempt, storey]
+        rng = np.random.default_rng(key)
         try:
-            scene = _attempt(rng, int(seed), cfg, mins)
+            scene, size = _attempt(rng, seed, cfg, mins, footprint)
         except GenerationFailed as e:
-            log.debug("home %d attempt %d failed: %s", seed, attempt, e)
+            log.debug("home %d storey %d attempt %d failed: %s", seed, storey, attempt, e)
             continue
         log.info(
-            "home %d: attempt %d, %d triangles, %d instances",
+            "home %d: storey %d attempt %d, %d triangles, %d instances",
             seed,
+            storey,
             attempt,
             len(scene.faces),
             len(scene.instances),
         )
-        return scene
+        return scene, size
     raise SimViewError(
         f"no home layout for seed {seed} satisfied the config after {cfg.max_attempts} "
         "attempts; relax HomeConfig (fewer goal objects or a larger area)"
@@ -107,8 +131,14 @@ def _shape(rm: Room, interior: tuple[float, float, float, float]) -> RoomShape:
     return RoomShape(rm.kind, ix1 - ix0, iz1 - iz0)
 
 
-def _attempt(rng: np.random.Generator, seed: int, cfg: HomeConfig, mins: dict[str, int]) -> Scene:
-    width, depth, rects, cuts = split_footprint(rng, cfg)
+def _attempt(
+    rng: np.random.Generator,
+    seed: int,
+    cfg: HomeConfig,
+    mins: dict[str, int],
+    footprint: tuple[float, float] | None = None,
+) -> tuple[Scene, tuple[float, float]]:
+    width, depth, rects, cuts = split_footprint(rng, cfg, footprint)
     kinds = assign_kinds(rng, rects)
     doors = place_doors(rng, cfg, rects, kinds, cuts)
     rooms = [Room(i, kinds[i], *rects[i]) for i in range(len(rects))]
@@ -158,7 +188,78 @@ def _attempt(rng: np.random.Generator, seed: int, cfg: HomeConfig, mins: dict[st
             ],
         }
     )
-    return scene
+    return scene, (width, depth)
+
+
+def stack_storeys(lower: Scene, upper: Scene, floor_y: float) -> Scene:
+    """One scene of two storeys: ``upper`` raised by ``floor_y`` metres onto ``lower``.
+
+    The upper storey's instance ids follow the lower's largest (so all stay unique, with their
+    semantic colours), its regions and room indices follow the lower's rooms, its materials
+    follow the lower's (names suffixed ``@1``). ``meta`` is the lower's with the rooms and doors
+    of both (each naming its ``storey``), their summed ``floor_area``, ``storeys`` = 2 and
+    ``floors``.
+    """
+    id_shift = max(lower.instances) if lower.instances else 0
+    rooms_lo, rooms_up = _rows(lower, "rooms"), _rows(upper, "rooms")
+    region_shift = len(rooms_lo)
+    shift = np.array([0.0, floor_y, 0.0])
+
+    def raised(v: tuple[float, float, float]) -> tuple[float, float, float]:
+        return (float(v[0]), float(v[1] + floor_y), float(v[2]))
+
+    instances = dict(lower.instances)
+    for iid, ins in upper.instances.items():
+        new = iid + id_shift
+        instances[new] = Instance(
+            id=new,
+            category=ins.category,
+            region=ins.region + region_shift if ins.region >= 0 else ins.region,
+            color=instance_color(new),
+            bounds_min=raised(ins.bounds_min),
+            bounds_max=raised(ins.bounds_max),
+            centroid=raised(ins.centroid),
+        )
+    materials = list(lower.materials) + [
+        dataclasses.replace(m, name=f"{m.name}@1") if m.name else m for m in upper.materials
+    ]
+    uvs = None
+    if lower.uvs is not None and upper.uvs is not None:
+        uvs = np.concatenate([lower.uvs, upper.uvs])
+    colours = None
+    if lower.vertex_colors is not None and upper.vertex_colors is not None:
+        colours = np.concatenate([lower.vertex_colors, upper.vertex_colors])
+    meta = dict(lower.meta)
+    meta.update(
+        {
+            "storeys": 2,
+            "floors": [{"storey": 0, "floor_y": 0.0}, {"storey": 1, "floor_y": float(floor_y)}],
+            "floor_area": _area(lower) + _area(upper),
+            "rooms": [{**r, "storey": 0} for r in rooms_lo]
+            + [{**r, "index": r["index"] + region_shift, "storey": 1} for r in rooms_up],
+            "doors": [{**d, "storey": 0} for d in _rows(lower, "doors")]
+            + [
+                {**d, "rooms": [i + region_shift for i in d["rooms"]], "storey": 1}
+                for d in _rows(upper, "doors")
+            ],
+        }
+    )
+    return Scene(
+        name=lower.name,
+        vertices=np.concatenate([lower.vertices, (upper.vertices + shift).astype(np.float32)]),
+        faces=np.concatenate([lower.faces, upper.faces + len(lower.vertices)]).astype(np.int32),
+        face_instance=np.concatenate([lower.face_instance, upper.face_instance + id_shift]).astype(
+            np.int32
+        ),
+        instances=instances,
+        face_material=np.concatenate(
+            [lower.face_material, upper.face_material + len(lower.materials)]
+        ).astype(np.int32),
+        materials=materials,
+        uvs=uvs,
+        vertex_colors=colours,
+        meta=meta,
+    )
 
 
 def _top_up_plans(
@@ -228,3 +329,14 @@ def _furnish_room(
                 sides[how.remember_side] = got
             if got is None and is_required and item.tag in ("bed", "toilet"):
                 raise GenerationFailed(f"could not place {item.tag} in {rm.kind}")
+
+
+def _rows(scene: Scene, key: str) -> list[dict[str, Any]]:
+    """The list of dicts a generated scene's ``meta[key]`` holds (rooms, doors)."""
+    rows = scene.meta.get(key, [])
+    return [dict(r) for r in rows] if isinstance(rows, list) else []
+
+
+def _area(scene: Scene) -> float:
+    area = scene.meta.get("floor_area", 0.0)
+    return float(area) if isinstance(area, int | float) else 0.0

@@ -30,7 +30,9 @@ class HomeConfig:
         door_width: (min, max) width of door openings in metres (clear width is 8 cm less).
         min_goal_counts: (category, minimum instances) the home must contain.
         texture_size: side in pixels of the large textures (fabrics use half).
-        max_attempts: layouts tried before giving up.
+        max_attempts: layouts tried before giving up (per storey).
+        storeys: 1, or 2 for an upper storey of the same footprint on a floor slab over the
+            ground floor (no stairs: the robot explores each floor on its own).
     """
 
     min_rooms: int = 3
@@ -43,6 +45,7 @@ class HomeConfig:
     min_goal_counts: tuple[tuple[str, int], ...] = _DEFAULT_MIN_GOALS
     texture_size: int = 256
     max_attempts: int = 60
+    storeys: int = 1
 
     def __post_init__(self) -> None:
         """Reject impossible configurations."""
@@ -66,3 +69,5 @@ class HomeConfig:
             raise SimViewError(f"texture_size must be in 32..1024 px, got {self.texture_size}")
         if self.max_attempts < 1:
             raise SimViewError("max_attempts must be >= 1")
+        if self.storeys not in (1, 2):
+            raise SimViewError(f"storeys must be 1 or 2, got {self.storeys!r}")

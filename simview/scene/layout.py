@@ -52,23 +52,33 @@ MIN_SIDE = 2.3
 
 
 def split_footprint(
-    rng: np.random.Generator, cfg: HomeConfig
+    rng: np.random.Generator, cfg: HomeConfig, footprint: tuple[float, float] | None = None
 ) -> tuple[
     float, float, list[tuple[float, float, float, float]], list[tuple[str, float, float, float]]
 ]:
     """Split the footprint into room rectangles.
 
+    Args:
+        rng: the attempt's generator.
+        cfg: the home's parameters.
+        footprint: ``(width, depth)`` to split (an upper storey over the one below); drawn from
+            ``cfg``'s area range when None.
+
     Returns:
         ``(width, depth)`` of the footprint, the rooms' ``(x0, z0, x1, z1)`` and the cuts
         ``(axis, c, lo, hi)`` that made them.
     """
-    area = rng.uniform(cfg.min_area, cfg.max_area)
-    aspect = rng.uniform(1.0, 1.6)
-    w = math.sqrt(area * aspect)
-    d = area / w
-    if rng.random() < 0.5:
-        w, d = d, w
-    w, d = round(w, 2), round(d, 2)
+    if footprint is None:
+        area = rng.uniform(cfg.min_area, cfg.max_area)
+        aspect = rng.uniform(1.0, 1.6)
+        w = math.sqrt(area * aspect)
+        d = area / w
+        if rng.random() < 0.5:
+            w, d = d, w
+        w, d = round(w, 2), round(d, 2)
+    else:
+        w, d = footprint
+        area = w * d
     # about one room per 20-25 m², within the configured range
     n_rooms = int(np.clip(int(area / 21.0) + int(rng.integers(0, 2)), cfg.min_rooms, cfg.max_rooms))
     rects = [(0.0, 0.0, w, d)]
