@@ -57,7 +57,8 @@ def episode_map(record: dict[str, Any], ep_dir: Path, path: Path, *, dpi: int = 
 
     Args:
         record: one line of a run's ``episodes.jsonl``.
-        ep_dir: the episode directory it came from (free space, regions, instance bounds).
+        ep_dir: the episode directory it came from (free space of the record's floor, regions,
+            instance bounds).
         path: PNG to write.
         dpi: resolution.
 
@@ -65,7 +66,7 @@ def episode_map(record: dict[str, Any], ep_dir: Path, path: Path, *, dpi: int = 
         ``path``.
     """
     plt = _plt()
-    fs = FreeSpace.load(ep_dir)
+    fs = FreeSpace.load(ep_dir, floor=int(record.get("floor", 0)))  # the episode's floor
     doc = json.loads((Path(ep_dir) / "episodes.json").read_text())
     inst = {int(i["id"]): i for i in doc.get("instances", [])}
     rows, cols = fs.shape

@@ -64,12 +64,16 @@ def _run(world, monkeypatch, answer):
     return navigate_home(Memory.load(mem), es, NavConfig())[0]
 
 
-def test_correct_retrieval_succeeds_on_each_floor(world, monkeypatch):
+def test_correct_retrieval_succeeds_on_each_floor(world, monkeypatch, tmp_path):
+    from simview.nav.figures import episode_map
+
     recs = _run(world, monkeypatch, lambda e: [e.goal_instance_id])
     assert all(r["success"] for r in recs)
     for r in recs:
         assert r["floor"] == FLOOR_OF[r["goal_instance_id"]]
         assert r["final_position"][1] == pytest.approx(STOREYS[r["floor"]], abs=1e-3)
+    up = next(r for r in recs if r["floor"] == 1)
+    assert episode_map(up, world[0] / "ep", tmp_path / "up.png").stat().st_size > 0
     s = nav.summary(recs)
     assert set(s["floors"]) == {"0", "1"} and s["floors"]["1"]["success"] == 1.0
 
