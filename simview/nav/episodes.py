@@ -15,8 +15,9 @@ an existing query directory (``queries_dir``). The episode directory (docs/navig
 ``episodes.json``, ``regions.npz``, ``free_space.npy/json/png``, ``images/`` and ``crops/``.
 
 In a home of several floors an instance's episodes start on its floor
-(:func:`simview.nav.goal.instance_floor`), whose map holds its goal region; each episode row
-then records its ``floor`` and the directory holds every floor's map (``free_space_{k}.*``).
+(:func:`simview.observe.freespace.instance_floor`), whose map holds its goal region; each
+episode row then records its ``floor`` and the directory holds every floor's map
+(``free_space_{k}.*``).
 """
 
 from __future__ import annotations
@@ -37,15 +38,9 @@ from simview import validate
 from simview.errors import SimViewError
 from simview.io import StagedDir, atomic_write, write_png
 from simview.nav.astar import distance_field
-from simview.nav.goal import (
-    GoalConfig,
-    goal_region,
-    instance_floor,
-    instance_triangles,
-    surface_distance_xz,
-)
+from simview.nav.goal import GoalConfig, goal_region, instance_triangles, surface_distance_xz
 from simview.observe.crops import crop_square, square_box
-from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_floors
+from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_floors, instance_floor
 from simview.observe.queries import QueryConfig, exploration_points_per_floor, sample_views
 from simview.observe.table import read_queries
 from simview.render.raycast import Renderer

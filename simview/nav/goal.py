@@ -17,8 +17,8 @@ Definitions shared by episodes (:mod:`simview.nav.episodes`), navigation
   axis-aligned bounds seen from above), up to ``max_distance``, that sees it
   (:func:`navigation_goal`).
 - **floors**: in a scene of several floors an instance is reached on its own floor
-  (:func:`simview.observe.freespace.floor_of` its lowest point, :func:`instance_floor`); the
-  robot does not change floors.
+  (:func:`simview.observe.freespace.instance_floor`: the floor just below its lowest point);
+  the robot does not change floors.
 
 Coordinates: right-handed, metres, y up. Ray casting uses a :class:`~simview.render.Renderer`;
 no image is rendered here.
@@ -37,7 +37,7 @@ import numpy as np
 from simview import validate
 from simview.errors import SimViewError
 from simview.memory.store import Memory
-from simview.observe.freespace import FreeSpace, floor_of
+from simview.observe.freespace import FreeSpace, instance_floor
 from simview.render.raycast import Renderer
 from simview.scene.hm3d_io import load_scene
 from simview.scene.types import Scene
@@ -71,17 +71,6 @@ class GoalConfig:
 
 
 # ------------------------------------------------------------------------------- geometry
-
-
-def instance_floor(scene: Scene, floors: Sequence[FreeSpace], instance_id: int) -> FreeSpace:
-    """The map of the floor an instance stands on (the floor just below its lowest point).
-
-    With one map, that map; an instance missing from the scene gets the first map.
-    """
-    ins = scene.instances.get(int(instance_id))
-    if len(floors) == 1 or ins is None:
-        return floors[0]
-    return floor_of(floors, float(ins.bounds_min[1]))
 
 
 def cell_centres(free_space: FreeSpace) -> tuple[np.ndarray, np.ndarray]:

@@ -50,9 +50,9 @@ from simview.memory.retrieve import retrieve
 from simview.memory.store import Memory
 from simview.nav.astar import astar, distance_field
 from simview.nav.episodes import EpisodeSet, load_episodes
-from simview.nav.goal import GoalConfig, check_success, goal_region, instance_floor
+from simview.nav.goal import GoalConfig, check_success, goal_region
 from simview.nav.metrics import spl, summarise
-from simview.observe.freespace import FreeSpace
+from simview.observe.freespace import FreeSpace, instance_floor
 from simview.render.raycast import Renderer
 from simview.scene.hm3d_io import load_scene
 

@@ -32,6 +32,7 @@ lives in :mod:`simview.observe.freespace_map`; its names are re-exported here.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -59,6 +60,7 @@ __all__ = [
     "compute_free_space",
     "floor_file_stem",
     "floor_of",
+    "instance_floor",
 ]
 
 #: Smallest floor surface (m²) of a level, and of its free region, for it to count as a floor.
@@ -300,6 +302,17 @@ def _numbered(maps: list[FreeSpace]) -> list[FreeSpace]:
         FreeSpace(m.grid, m.origin_x, m.origin_z, m.cell, m.floor_y, {**m.meta, **extra}, k)
         for k, m in enumerate(maps)
     ]
+
+
+def instance_floor(scene: Scene, floors: Sequence[FreeSpace], instance_id: int) -> FreeSpace:
+    """The map of the floor an instance stands on (:func:`floor_of` its lowest point).
+
+    With one map, that map; an instance missing from the scene gets the first map.
+    """
+    ins = scene.instances.get(int(instance_id))
+    if len(floors) == 1 or ins is None:
+        return floors[0]
+    return floor_of(floors, float(ins.bounds_min[1]))
 
 
 def _compute_levels(scene: Scene, cfg: FreeSpaceConfig) -> list[FreeSpace]:

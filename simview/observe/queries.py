@@ -19,7 +19,7 @@ number of workers), until ``per_instance`` views are kept or ``max_attempts`` ca
 The crop of a query is cut exactly like an observation crop (:mod:`simview.observe.crops`).
 
 In a scene of several floors, an instance's views are drawn on its floor
-(:func:`simview.observe.freespace.floor_of` its lowest point): in that floor's free space, the
+(:func:`simview.observe.freespace.instance_floor`): in that floor's free space, the
 camera height above that floor, away from that floor's exploration points.
 """
 
@@ -40,7 +40,13 @@ from simview import validate
 from simview.errors import SimViewError
 from simview.observe.crops import CropConfig, crop_square, detect, square_box
 from simview.observe.explore import exploration_points
-from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_floors, floor_of
+from simview.observe.freespace import (
+    FreeSpace,
+    FreeSpaceConfig,
+    compute_floors,
+    floor_of,
+    instance_floor,
+)
 from simview.observe.table import (
     ObservationRecord,
     ObservationWriter,
@@ -194,12 +200,9 @@ def _init_worker(
     )
 
 
-def instance_floor(scene: Scene, floors: list[FreeSpace], instance_id: int) -> int:
-    """Index in ``floors`` of the floor an instance stands on (its lowest point's floor)."""
-    if len(floors) == 1:
-        return 0
-    fs = floor_of(floors, float(scene.instances[instance_id].bounds_min[1]))
-    return next(k for k, f in enumerate(floors) if f is fs)
+def _floor_index(scene: Scene, floors: list[FreeSpace], instance_id: int) -> int:
+    """Index in ``floors`` (lowest first, as computed or loaded) of an instance's floor."""
+    return 0 if len(floors) == 1 else instance_floor(scene, floors, instance_id).floor
 
 
 def sample_views(
@@ -288,7 +291,7 @@ def _do_instance(
     )
     assert isinstance(scene, Scene) and isinstance(floors, list) and isinstance(cfg, QueryConfig)
     assert isinstance(points, list) and isinstance(out_dir, Path)
-    k = instance_floor(scene, floors, instance_id)
+    k = _floor_index(scene, floors, instance_id)
     kept, attempts, rejected = sample_views(
         scene, instance_id, floors[k], points[k], cfg, _W["renderer"]
     )
@@ -470,7 +473,7 @@ def make_queries(
                 f"no valid goal view for any of {len(ids)} goal instances of {scene.name!r} in "
                 f"{cfg.max_attempts} attempts each; check the free space and object sizes"
             )
-        on_floor = {iid: instance_floor(scene, floors, iid) for iid in ids}
+        on_floor = {iid: _floor_index(scene, floors, iid) for iid in ids}
         for fl, fs in enumerate(floors):
             fs.save(out)
             cams = np.array(

@@ -9,9 +9,9 @@ from nav_helpers import STOREYS, fake_memory, two_storey_home, write_home
 from simview.memory.store import Memory
 from simview.nav import navigate as nav
 from simview.nav.episodes import EpisodeConfig, load_episodes, make_episodes
-from simview.nav.goal import GoalContext, instance_floor, navigation_goal
+from simview.nav.goal import GoalContext, navigation_goal
 from simview.nav.navigate import NavConfig, navigate_home
-from simview.observe.freespace import compute_floors
+from simview.observe.freespace import compute_floors, instance_floor
 from simview.render.raycast import Renderer
 from simview.scene.hm3d_io import write_scene
 
