@@ -235,8 +235,11 @@ def stack_storeys(lower: Scene, upper: Scene, floor_y: float) -> Scene:
             "storeys": 2,
             "floors": [{"storey": 0, "floor_y": 0.0}, {"storey": 1, "floor_y": float(floor_y)}],
             "floor_area": _area(lower) + _area(upper),
-            "rooms": [{**r, "storey": 0} for r in rooms_lo]
-            + [{**r, "index": r["index"] + region_shift, "storey": 1} for r in rooms_up],
+            "rooms": [{**r, "storey": 0, "floor_y": 0.0} for r in rooms_lo]
+            + [
+                {**r, "index": r["index"] + region_shift, "storey": 1, "floor_y": float(floor_y)}
+                for r in rooms_up
+            ],
             "doors": [{**d, "storey": 0} for d in _rows(lower, "doors")]
             + [
                 {**d, "rooms": [i + region_shift for i in d["rooms"]], "storey": 1}

@@ -34,6 +34,7 @@ def test_two_storeys_have_unique_instances_and_rooms_on_both(home):
     rooms = home.meta["rooms"]
     assert {r["storey"] for r in rooms} == {0, 1}
     assert [r["index"] for r in rooms] == list(range(len(rooms)))
+    assert all(r["floor_y"] == (up_y if r["storey"] else 0.0) for r in rooms)
     regions = {r["storey"]: set() for r in rooms}
     for ins in home.instances.values():
         if ins.category == "floor":
