@@ -293,6 +293,8 @@ def check_inside(d: Path, rels: Sequence[object], table: Path, column: str) -> N
     for k, rel in enumerate(rels):
         if not isinstance(rel, str) or rel.strip() == "":
             raise SimViewError(f"table {table}: row {k} has no {column} path ({rel!r})")
+        if "\x00" in rel:
+            raise SimViewError(f"table {table}: row {k} {column} path {rel!r} holds a NUL byte")
         if os.path.isabs(rel) or Path(rel).is_absolute():
             raise SimViewError(
                 f"table {table}: row {k} {column} path {rel!r} is absolute; paths must be "
