@@ -178,7 +178,11 @@ class StageCache:
 
 
 def _dir_fp(d: Path, names: Sequence[str]) -> list[list[Any]]:
-    return file_fingerprint([d / n for n in names])
+    """Fingerprints of ``names`` in ``d``; naming free_space.* brings every floor's map along."""
+    paths = [d / n for n in names]
+    if any(n.startswith("free_space.") for n in names):
+        paths += sorted(d.glob("free_space_*.npy")) + sorted(d.glob("free_space_*.json"))
+    return file_fingerprint(paths)
 
 
 def _scene_fp(scene_dir: Path) -> list[list[Any]]:
@@ -290,7 +294,10 @@ def split(home: HomeSource, cache: StageCache, seed: int, obs_dir: Path) -> Path
         i = sub.column_names.index("crop")
         sub = sub.set_column(i, "crop", pa.array(crops, pa.string()))
         write_table(sub, out / "observations.parquet")
-        for name in ("instances.json", "free_space.npy", "free_space.json"):
+        maps = [
+            p.name for p in sorted(obs_dir.glob("free_space_*")) if p.suffix in (".npy", ".json")
+        ]
+        for name in ("instances.json", "free_space.npy", "free_space.json", *maps):
             if (obs_dir / name).is_file():
                 shutil.copyfile(obs_dir / name, out / name)
         doc = {"split_of": str(obs_dir), "seed": seed, "half": "train", "crops": sub.num_rows}

@@ -173,7 +173,8 @@ def load_goal_context(
     if fs_dir is None:
         return None, "no free-space map recorded with the observations; goals skipped"
     scene = load_scene(scene_dir)
-    return GoalContext(scene, FreeSpace.load(fs_dir), Renderer(scene, shading=False)), ""
+    floors = tuple(FreeSpace.load_floors(fs_dir))
+    return GoalContext(scene, floors[0], Renderer(scene, shading=False), floors), ""
 
 
 def memory_free_space_dir(memory: Memory) -> Path | None:

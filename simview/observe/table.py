@@ -103,6 +103,9 @@ RUN_FILES = (
     "free_space.npy",
     "free_space.json",
     "free_space.png",
+    "free_space_*.npy",  # the upper floors of a several-floor home
+    "free_space_*.json",
+    "free_space_*.png",
     "crops/*.png",
     "images/*.png",
 )
@@ -434,6 +437,9 @@ RUN_ENTRIES = (
     "free_space.npy",
     "free_space.json",
     "free_space.png",
+    "free_space_*.npy",
+    "free_space_*.json",
+    "free_space_*.png",
     "crops",
     "images",
 )
