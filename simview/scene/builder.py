@@ -60,15 +60,28 @@ class MeshBuilder:
         return iid
 
     def add_triangles(
-        self, verts: np.ndarray, faces: np.ndarray, uvs: np.ndarray, instance_id: int, material: int
+        self,
+        verts: np.ndarray,
+        faces: np.ndarray,
+        uvs: np.ndarray,
+        instance_id: int,
+        material: int | np.ndarray,
     ) -> None:
-        """Append raw triangles: verts (N, 3), faces (M, 3) local indices, uvs (N, 2)."""
+        """Append raw triangles: verts (N, 3), faces (M, 3) local indices, uvs (N, 2).
+
+        ``material`` is one material index, or (M,) indices, one per face.
+        """
         self._verts.append(np.asarray(verts, np.float32))
         self._uvs.append(np.asarray(uvs, np.float32))
         self._faces.append(np.asarray(faces, np.int32) + self._n)
         m = len(faces)
         self._inst.append(np.full(m, instance_id, np.int32))
-        self._mat.append(np.full(m, material, np.int32))
+        if isinstance(material, np.ndarray):
+            if material.shape != (m,):
+                raise ValueError("per-face materials must be (M,)")
+            self._mat.append(material.astype(np.int32))
+        else:
+            self._mat.append(np.full(m, material, np.int32))
         self._n += len(verts)
 
     def add_box(

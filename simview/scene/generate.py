@@ -16,6 +16,7 @@ Only ``numpy.random.default_rng`` drives the randomness: the same seed gives ide
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 import numpy as np
@@ -34,7 +35,17 @@ from simview.scene.layout import (
 )
 from simview.scene.pieces import PieceFactory
 from simview.scene.placement import Furnisher
-from simview.scene.programmes import TOP_UPS, PlannedItem, RoomShape, plan_room, top_up_item
+from simview.scene.assets.library import FurnitureLibrary, open_library
+from simview.scene.assets.pieces import Sh3dPieceFactory, used_credits
+from simview.scene.assets.programmes import SH3D
+from simview.scene.programmes import (
+    PROCEDURAL,
+    Furnishing,
+    PlannedItem,
+    RoomShape,
+    plan_room,
+    top_up_item,
+)
 from simview.scene.structure import build_structure
 from simview.scene.types import Scene
 
@@ -46,31 +57,39 @@ log = logging.getLogger(__name__)
 _TOP_UP_ORDER = ("bed", "toilet", "couch", "tv", "chair", "plant")
 
 
-def generate_home(seed: int, cfg: HomeConfig | None = None) -> Scene:
+def generate_home(
+    seed: int, cfg: HomeConfig | None = None, *, library: FurnitureLibrary | None = None
+) -> Scene:
     """Generate a furnished single-floor home.
 
     Args:
         seed: the home's seed; the same seed (and config) gives identical arrays.
         cfg: parameters (defaults: 3-6 rooms, 60-130 m², at least 1 bed, 1 toilet and
-            3 each of chair, couch, tv, plant).
+            3 each of chair, couch, tv, plant; procedural furniture).
+        library: the furniture libraries for ``cfg.furniture == "sh3d"`` (default: those under
+            the assets root, :func:`~simview.scene.assets.library.open_library`).
 
     Returns:
         :class:`Scene` named ``home-{seed:04d}``: metres, y up, floor at y = 0; one instance per
         wall piece, door frame, room floor and room ceiling (region = room index) and per
         furniture object. ``meta`` holds ``seed``, ``rooms`` (kind and rectangle per room),
-        ``doors`` and ``floor_area`` (m²).
+        ``doors`` and ``floor_area`` (m²); a home with library furniture also ``furniture``
+        (``"sh3d"``) and ``attribution`` (model, id, creator, library, license per model used).
 
     Raises:
-        SimViewError: when the seed is negative or no layout satisfies the config.
+        SimViewError: when the seed is negative, no layout satisfies the config, or
+            ``cfg.furniture`` is ``"sh3d"`` and no library is there (says how to fetch it).
     """
     if int(seed) < 0:
         raise SimViewError(f"seed must be >= 0, got {seed}")
     cfg = cfg or HomeConfig()
+    if cfg.furniture == "sh3d" and library is None:
+        library = open_library()
     mins = dict(cfg.min_goal_counts)
     for attempt in range(cfg.max_attempts):
         rng = np.random.default_rng([int(seed), attempt])
         try:
-            scene = _attempt(rng, int(seed), cfg, mins)
+            scene = _attempt(rng, int(seed), cfg, mins, library if cfg.furniture == "sh3d" else None)
         except GenerationFailed as e:
             log.debug("home %d attempt %d failed: %s", seed, attempt, e)
             continue
@@ -107,7 +126,13 @@ def _shape(rm: Room, interior: tuple[float, float, float, float]) -> RoomShape:
     return RoomShape(rm.kind, ix1 - ix0, iz1 - iz0)
 
 
-def _attempt(rng: np.random.Generator, seed: int, cfg: HomeConfig, mins: dict[str, int]) -> Scene:
+def _attempt(
+    rng: np.random.Generator,
+    seed: int,
+    cfg: HomeConfig,
+    mins: dict[str, int],
+    library: FurnitureLibrary | None,
+) -> Scene:
     width, depth, rects, cuts = split_footprint(rng, cfg)
     kinds = assign_kinds(rng, rects)
     doors = place_doors(rng, cfg, rects, kinds, cuts)
@@ -120,23 +145,24 @@ def _attempt(rng: np.random.Generator, seed: int, cfg: HomeConfig, mins: dict[st
     build_structure(home, rooms, doors, cuts, width, depth)
     if not home.connected():
         raise GenerationFailed("rooms are not connected")
-    factory = PieceFactory(home)
-    plans = [plan_room(rng, factory, shapes[rm.index]) for rm in rooms]
+    factory = PieceFactory(home) if library is None else Sh3dPieceFactory(home, library)
+    style = PROCEDURAL if library is None else SH3D
+    plans = [plan_room(rng, factory, shapes[rm.index], style.programmes) for rm in rooms]
     by_kind: dict[str, list[int]] = {}
     for rm in rooms:
         by_kind.setdefault(rm.kind, []).append(rm.index)
-    _top_up_plans(rng, factory, plans, shapes, by_kind, mins)
+    _top_up_plans(rng, factory, plans, shapes, by_kind, mins, style)
     for rm in rooms:
         _furnish_room(rng, home, rm, interiors[rm.index], *plans[rm.index])
     for cat, n in mins.items():
         if home.counts.get(cat, 0) < n:
             # one more chance: add to any eligible room
-            top_up = TOP_UPS.get(cat)
+            top_up = style.top_ups.get(cat)
             kinds_for = top_up.room_kinds if top_up is not None else ()
             for i in [i for kind in kinds_for for i in by_kind.get(kind, [])] * 2:
                 if home.counts.get(cat, 0) >= n:
                     break
-                item = top_up_item(cat, rng, factory, shapes[i])
+                item = top_up_item(cat, rng, factory, shapes[i], style.top_ups)
                 home.place(
                     item.make(), i, item.placement.mode, height=item.placement.height, tries=60
                 )
@@ -158,6 +184,10 @@ def _attempt(rng: np.random.Generator, seed: int, cfg: HomeConfig, mins: dict[st
             ],
         }
     )
+    if isinstance(factory, Sh3dPieceFactory):
+        credits = used_credits(scene.materials, scene.face_material, factory.credits)
+        scene.meta["furniture"] = "sh3d"
+        scene.meta["attribution"] = [dataclasses.asdict(c) for c in credits]
     return scene
 
 
@@ -168,6 +198,7 @@ def _top_up_plans(
     shapes: list[RoomShape],
     by_kind: dict[str, list[int]],
     mins: dict[str, int],
+    style: Furnishing,
 ) -> None:
     """Add required items of the goal categories the programmes plan too few of (by tag)."""
     planned: dict[str, int] = {}
@@ -180,12 +211,12 @@ def _top_up_plans(
     )
     for cat in _TOP_UP_ORDER:
         need = mins.get(cat, 0) - planned.get(cat, 0)
-        targets = [i for kind in TOP_UPS[cat].room_kinds for i in by_kind.get(kind, [])]
+        targets = [i for kind in style.top_ups[cat].room_kinds for i in by_kind.get(kind, [])]
         if not targets:
             continue
         for k in range(max(0, need)):
             room = targets[k % len(targets)]
-            plans[room][0].append(top_up_item(cat, rng, factory, shapes[room]))
+            plans[room][0].append(top_up_item(cat, rng, factory, shapes[room], style.top_ups))
 
 
 def _furnish_room(

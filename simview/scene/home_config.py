@@ -6,6 +6,9 @@ from dataclasses import dataclass
 
 from simview.errors import SimViewError
 
+#: Where a home's furniture comes from.
+FURNITURE = ("procedural", "sh3d")
+
 _DEFAULT_MIN_GOALS = (
     ("bed", 1),
     ("chair", 3),
@@ -31,6 +34,8 @@ class HomeConfig:
         min_goal_counts: (category, minimum instances) the home must contain.
         texture_size: side in pixels of the large textures (fabrics use half).
         max_attempts: layouts tried before giving up.
+        furniture: ``"procedural"`` (parametrised boxes and cylinders) or ``"sh3d"`` (models of
+            the Sweet Home 3D libraries, ``simview assets fetch``).
     """
 
     min_rooms: int = 3
@@ -43,6 +48,7 @@ class HomeConfig:
     min_goal_counts: tuple[tuple[str, int], ...] = _DEFAULT_MIN_GOALS
     texture_size: int = 256
     max_attempts: int = 60
+    furniture: str = "procedural"
 
     def __post_init__(self) -> None:
         """Reject impossible configurations."""
@@ -66,3 +72,5 @@ class HomeConfig:
             raise SimViewError(f"texture_size must be in 32..1024 px, got {self.texture_size}")
         if self.max_attempts < 1:
             raise SimViewError("max_attempts must be >= 1")
+        if self.furniture not in FURNITURE:
+            raise SimViewError(f"furniture must be one of {FURNITURE}, got {self.furniture!r}")

@@ -11,7 +11,7 @@ room's rows in order and draws, from the home's generator, exactly the numbers t
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -373,12 +373,15 @@ def _bind(make: Make, factory: PieceFactory, room: RoomShape) -> Callable[[], li
 
 
 def plan_room(
-    rng: np.random.Generator, factory: PieceFactory, room: RoomShape
+    rng: np.random.Generator,
+    factory: PieceFactory,
+    room: RoomShape,
+    programmes: Mapping[str, tuple[Slot, ...]] = PROGRAMMES,
 ) -> tuple[list[PlannedItem], list[PlannedItem]]:
-    """The (required, optional) items of a room's programme, in programme order."""
+    """The (required, optional) items of a room's programme (from ``programmes``), in order."""
     required: list[PlannedItem] = []
     optional: list[PlannedItem] = []
-    for slot in PROGRAMMES[room.kind]:
+    for slot in programmes[room.kind]:
         req, opt = plan_slot(slot, rng, factory, room)
         required += req
         optional += opt
@@ -386,8 +389,29 @@ def plan_room(
 
 
 def top_up_item(
-    category: str, rng: np.random.Generator, factory: PieceFactory, room: RoomShape
+    category: str,
+    rng: np.random.Generator,
+    factory: PieceFactory,
+    room: RoomShape,
+    top_ups: Mapping[str, TopUp] = TOP_UPS,
 ) -> PlannedItem:
     """One more item of a goal category for a room (its numbers drawn now)."""
-    req, opt = plan_slot(TOP_UPS[category].slot, rng, factory, room)
+    req, opt = plan_slot(top_ups[category].slot, rng, factory, room)
     return (req + opt)[0]
+
+
+@dataclass(frozen=True)
+class Furnishing:
+    """A style of furnishing: the room programmes and the top-ups of a generator.
+
+    Attributes:
+        programmes: room kind -> its rows.
+        top_ups: goal category -> where and how to add one more.
+    """
+
+    programmes: Mapping[str, tuple[Slot, ...]]
+    top_ups: Mapping[str, TopUp]
+
+
+#: The procedural homes' furnishing.
+PROCEDURAL = Furnishing(PROGRAMMES, TOP_UPS)
