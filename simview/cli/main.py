@@ -18,7 +18,7 @@ from simview import __version__
 from simview.errors import SimViewError
 
 #: CLI modules, in the order their commands are listed.
-MODULES = ("scene", "observe", "models", "memory", "train", "evaluate", "data", "nav")
+MODULES = ("scene", "assets", "observe", "models", "memory", "train", "evaluate", "data", "nav")
 
 
 class OneLineParser(argparse.ArgumentParser):

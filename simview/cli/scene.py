@@ -31,6 +31,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--seed", type=int, default=0, help="random seed (same seed, same files)")
     g.add_argument("--out", type=Path, required=True, help="output directory")
     g.add_argument("--name", default=None, help="scene name (default: the generator's)")
+    g.add_argument(
+        "--furniture",
+        choices=("sh3d", "procedural"),
+        default=None,
+        help="Sweet Home 3D models (`simview assets fetch`) or procedural pieces "
+        "(default: sh3d when the library is there)",
+    )
     g.set_defaults(func=_generate)
 
     i = ss.add_parser("info", help="instances per category, floor area, triangles, bounds")
@@ -71,10 +78,17 @@ def _print_help(parser: argparse.ArgumentParser, args: argparse.Namespace) -> in
 
 
 def _generate(args: argparse.Namespace) -> int:
+    from simview.scene.assets.library import default_furniture
     from simview.scene.generate import generate_home
     from simview.scene.hm3d_io import write_scene
+    from simview.scene.home_config import HomeConfig
 
-    scene = generate_home(args.seed)
+    try:  # before the notice below and the generation: a bad --out fails first
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise SimViewError(f"cannot create output directory {args.out}: {e}") from None
+    furniture = args.furniture or default_furniture()
+    scene = generate_home(args.seed, HomeConfig(furniture=furniture))
     if args.name:
         scene = replace(scene, name=args.name)
     out = write_scene(scene, args.out)

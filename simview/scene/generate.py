@@ -23,6 +23,9 @@ import numpy as np
 
 from simview.errors import SimViewError
 from simview.scene import furniture as fu
+from simview.scene.assets.library import FurnitureLibrary, open_library
+from simview.scene.assets.pieces import Sh3dPieceFactory, used_credits
+from simview.scene.assets.programmes import SH3D
 from simview.scene.builder import MeshBuilder
 from simview.scene.home_config import HomeConfig
 from simview.scene.layout import (
@@ -35,9 +38,6 @@ from simview.scene.layout import (
 )
 from simview.scene.pieces import PieceFactory
 from simview.scene.placement import Furnisher
-from simview.scene.assets.library import FurnitureLibrary, open_library
-from simview.scene.assets.pieces import Sh3dPieceFactory, used_credits
-from simview.scene.assets.programmes import SH3D
 from simview.scene.programmes import (
     PROCEDURAL,
     Furnishing,
@@ -89,7 +89,9 @@ def generate_home(
     for attempt in range(cfg.max_attempts):
         rng = np.random.default_rng([int(seed), attempt])
         try:
-            scene = _attempt(rng, int(seed), cfg, mins, library if cfg.furniture == "sh3d" else None)
+            scene = _attempt(
+                rng, int(seed), cfg, mins, library if cfg.furniture == "sh3d" else None
+            )
         except GenerationFailed as e:
             log.debug("home %d attempt %d failed: %s", seed, attempt, e)
             continue

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -34,6 +35,7 @@ from scipy.spatial import cKDTree
 
 from simview.errors import SimViewError
 from simview.io import atomic_write
+from simview.scene.assets.attribution import ATTRIBUTION_FILE, Credit, attribution_text
 from simview.scene.glb_read import face_colors, read_glb
 from simview.scene.glb_write import appearance_glb, semantic_glb
 from simview.scene.semantic_txt import (
@@ -255,8 +257,17 @@ def load_scene(path: str | os.PathLike[str], *, up: Literal["y", "z"] = "y") -> 
     )
 
 
-def write_scene(scene: Scene, out_dir: str | os.PathLike[str]) -> Path:
+def write_scene(
+    scene: Scene,
+    out_dir: str | os.PathLike[str],
+    *,
+    extra_files: Mapping[str, bytes | str] | None = None,
+) -> Path:
     """Write ``NAME.glb``, ``NAME.semantic.glb`` and ``NAME.semantic.txt`` into ``out_dir``.
+
+    A scene furnished from the furniture libraries (``scene.meta["attribution"]``) also gets
+    ``ATTRIBUTION.txt`` (model, catalog id, creator, library, license per model used), and each
+    of ``extra_files`` (file name -> content) is written beside them.
 
     The appearance glb has one primitive per used material (glTF image + UVs for textured
     materials, ``COLOR_0`` when the scene has vertex colours, else the base colour factor); the
@@ -266,6 +277,7 @@ def write_scene(scene: Scene, out_dir: str | os.PathLike[str]) -> Path:
     Args:
         scene: the scene; ``scene.name`` becomes NAME.
         out_dir: directory, created if missing.
+        extra_files: more files to write beside them (file name -> bytes or text).
 
     Returns:
         ``out_dir`` as a :class:`Path`.
@@ -303,5 +315,13 @@ def write_scene(scene: Scene, out_dir: str | os.PathLike[str]) -> Path:
     atomic_write(out / f"{name}.glb", app)
     atomic_write(out / f"{name}{_SUFFIX_SEM}", sem)
     atomic_write(out / f"{name}{_SUFFIX_TXT}", txt)
+    extras = dict(extra_files or {})
+    credits = scene.meta.get("attribution")
+    if isinstance(credits, list) and credits:
+        extras.setdefault(ATTRIBUTION_FILE, attribution_text([Credit(**c) for c in credits]))
+    for fname, content in sorted(extras.items()):
+        if not fname or "/" in fname or "\\" in fname or fname.startswith("."):
+            raise SimViewError(f"extra scene file name {fname!r} cannot be used")
+        atomic_write(out / fname, content)
     log.info("wrote scene %s (%d triangles) to %s", name, len(scene.faces), out)
     return out

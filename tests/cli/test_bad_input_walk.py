@@ -34,6 +34,8 @@ CASES: dict[str, list[str]] = {
         "{out}.png",
     ],
     "scene import scannet": ["scene", "import", "scannet", "{bad}", "--out", "{out}"],
+    "assets fetch": ["assets", "fetch", "--from", "{bad}", "--root", "{out}"],
+    "assets list": ["assets", "list", "--root", "{bad}"],
     "explore": ["explore", "{bad}", "--out", "{out}"],
     "queries": ["queries", "{bad}", "--out", "{out}"],
     "weights list": ["weights", "list"],  # bad input: $SIMVIEW_WEIGHTS

@@ -90,8 +90,10 @@ class Library:
 
 
 def parse_properties(text: str) -> dict[str, str]:
-    """Parse Java ``.properties`` text (comments, continuations, ``=``/``:``/blank separators,
-    backslash escapes and ``\\uXXXX``) into a dict; later keys win.
+    r"""Parse Java ``.properties`` text into a dict (later keys win).
+
+    Handles comments (``#``, ``!``), continuation lines, ``=`` / ``:`` / blank separators,
+    backslash escapes and ``\uXXXX``.
     """
     out: dict[str, str] = {}
     lines = text.splitlines()

@@ -91,7 +91,7 @@ def sh3f_from_deb(deb: Path, dest: Path) -> list[Path]:
     data = next((v for k, v in members.items() if k.startswith("data.tar")), None)
     if data is None:
         raise SimViewError(f"{deb} has no data.tar member")
-    dest.mkdir(parents=True, exist_ok=True)
+    _make(dest)
     written = []
     try:
         with tarfile.open(fileobj=io.BytesIO(data), mode="r:*") as tar:
@@ -146,10 +146,6 @@ def fetch_library(from_dir: Path | None = None, root: Path | None = None) -> lis
             to run), or ``from_dir`` holds no library.
     """
     dest = library_dir(root)
-    try:
-        dest.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise SimViewError(f"cannot create {dest}: {e}") from None
     if from_dir is not None:
         src = Path(from_dir)
         if not src.is_dir():
@@ -158,6 +154,7 @@ def fetch_library(from_dir: Path | None = None, root: Path | None = None) -> lis
         debs = sorted(src.glob("*.deb"))
         if not files and not debs:
             raise SimViewError(f"--from {src} holds no .sh3f (or .deb) file")
+        _make(dest)
         written = []
         for f in files:
             with atomic_path(dest / f.name) as tmp:
@@ -168,4 +165,12 @@ def fetch_library(from_dir: Path | None = None, root: Path | None = None) -> lis
         return sorted(written)
     with tempfile.TemporaryDirectory(prefix="simview-assets-") as tmp:
         deb = _apt_download(Path(tmp))
+        _make(dest)
         return sh3f_from_deb(deb, dest)
+
+
+def _make(dest: Path) -> None:
+    try:
+        dest.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise SimViewError(f"cannot create {dest}: {e}") from None

@@ -11,29 +11,18 @@ from __future__ import annotations
 import functools
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from simview.errors import SimViewError
+from simview.scene.assets.attribution import Credit
 from simview.scene.assets.catalog import CatalogEntry, Library, load_catalog
 from simview.scene.assets.categories import GOAL_ROLES, ROLES
-from simview.scene.assets.fetch import HOW_TO_FETCH, cache_dir, library_dir
+from simview.scene.assets.fetch import HOW_TO_FETCH, cache_dir, library_dir, library_present
 from simview.scene.assets.models import ModelError, ModelMesh, model_for
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class Credit:
-    """One model used in a home, for ``ATTRIBUTION.txt``."""
-
-    name: str
-    id: str
-    creator: str
-    library: str
-    license: str
 
 
 class FurnitureLibrary:
@@ -132,13 +121,15 @@ def open_library(root: Path | None = None) -> FurnitureLibrary:
     return _open(str(d), str(cache_dir(root)), stamp)
 
 
-def attribution_text(credits: list[Credit]) -> str:
-    """``ATTRIBUTION.txt``: one block per model used (sorted, each once)."""
-    lines = [
-        "Furniture models from the Sweet Home 3D libraries (Debian package sweethome3d-furniture).",
-        "model | catalog id | creator | library | license",
-        "",
-    ]
-    for c in sorted(set(credits), key=lambda c: c.id):
-        lines.append(f"{c.name} | {c.id} | {c.creator} | {c.library} | {c.license}")
-    return "\n".join(lines) + "\n"
+def default_furniture(root: Path | None = None) -> str:
+    """``"sh3d"`` when a library is under the assets root, else ``"procedural"`` (with a warning).
+
+    The warning is one line saying how to get the library.
+    """
+    if library_present(root):
+        return "sh3d"
+    log.warning(
+        "no furniture library in %s: procedural furniture (`simview assets fetch` gets it)",
+        library_dir(root),
+    )
+    return "procedural"

@@ -34,7 +34,8 @@ log = logging.getLogger(__name__)
 CONVERTER_VERSION = "1"
 #: Largest texture side in pixels after conversion.
 MAX_TEXTURE = 256
-#: Materials more transparent than this (MTL ``d``) are left out: glass the ray caster cannot see through.
+#: Materials more transparent than this (MTL ``d``) are left out: glass the ray caster cannot
+#: see through.
 MIN_OPACITY = 0.3
 #: Largest OBJ file read (bytes) and most triangles kept per model.
 MAX_OBJ_BYTES = 64 * 1024 * 1024
@@ -158,8 +159,10 @@ def convert_model(zf: zipfile.ZipFile, entry: CatalogEntry) -> ModelMesh:
 
 
 def _texture_path(zf: zipfile.ZipFile, base: str, name: str) -> str | None:
-    """A ``map_Kd`` file inside the zip: as written, or (an absolute path of the artist's disk)
-    its file name beside the model; None for an absolute path that is not in the zip."""
+    """A ``map_Kd`` file inside the zip: as written, or its file name beside the model.
+
+    None for an absolute path (of the artist's disk) that is not in the zip either way.
+    """
     name = name.replace("\\", "/")
     path = posixpath.normpath(posixpath.join(base, name))
     names = zf.namelist()

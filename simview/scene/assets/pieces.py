@@ -18,9 +18,10 @@ from collections.abc import Callable
 import numpy as np
 
 from simview.scene import furniture as fu
+from simview.scene.assets.attribution import Credit
 from simview.scene.assets.catalog import CatalogEntry
 from simview.scene.assets.categories import ROLES
-from simview.scene.assets.library import Credit, FurnitureLibrary
+from simview.scene.assets.library import FurnitureLibrary
 from simview.scene.assets.models import ModelMesh
 from simview.scene.pieces import PieceFactory
 from simview.scene.placement import Furnisher, Piece
@@ -228,8 +229,11 @@ class Sh3dPieceFactory(PieceFactory):
         return pieces
 
     def seating(self, room_w: float, room_d: float) -> list[Piece]:
-        """A sofa, a coffee table in front of it (maybe on a rug, with something on it) and
-        up to two armchairs at its ends facing each other, to go against the wall facing the TV.
+        """A sofa with a coffee table in front of it and armchairs at its ends.
+
+        The coffee table may stand on a rug and carry something; up to two armchairs (as the
+        room's width allows) face each other across it. The group goes against the wall facing
+        the TV.
         """
         long_side = max(room_w, room_d)
         sofa = self.model(("sofa",), lambda e: e.width / 100 <= long_side - 1.6)
@@ -322,8 +326,10 @@ class Sh3dPieceFactory(PieceFactory):
         return pieces
 
     def counter(self, w: float) -> list[Piece]:
-        """A row of kitchen modules of one library, ``w`` wide at most: a sink, cabinets, a
-        stove, wall cabinets above matching ones and a few things on the worktop.
+        """A row of kitchen modules of one library, at most ``w`` wide.
+
+        A sink, cabinets, a stove, wall cabinets above the cabinets they match and a few
+        things on the worktop.
         """
         sink = self.model(("kitchen_sink",), fresh=False)
         if sink is None:
@@ -354,11 +360,7 @@ class Sh3dPieceFactory(PieceFactory):
             p = self.piece(m, (x + mw / 2, 0.0, -dmax / 2 + md / 2))
             pieces.append(p)
             if m[2] == "cabinet":
-                upper = self.model(
-                    ("kitchen_upper",),
-                    lambda e: e.library == lib and e.width / 100 <= mw + 0.02,
-                    fresh=False,
-                )
+                upper = self.model(("kitchen_upper",), _same_library(lib, mw + 0.02), fresh=False)
                 if upper is not None:
                     ud = upper[0].depth / 100
                     pieces.append(self.piece(upper, (x + mw / 2, 0.0, -dmax / 2 + ud / 2)))
@@ -459,6 +461,11 @@ class Sh3dPieceFactory(PieceFactory):
             lambda: super(Sh3dPieceFactory, self).rug(w, d),
             lambda e: e.width / 100 <= w and e.depth / 100 <= d,
         )
+
+
+def _same_library(library: str, max_w: float) -> Fits:
+    """Entries of ``library`` at most ``max_w`` metres wide."""
+    return lambda e: e.library == library and e.width / 100 <= max_w
 
 
 def _spread(n: int, length: float) -> list[float]:

@@ -132,7 +132,12 @@ SH3D_PROGRAMMES: dict[str, tuple[Slot, ...]] = {
         Slot("plant", lambda f, r: f.plant(), "corner", chance=0.7),
         Slot("shelf", lambda f, r: f.shelf(short=True), "wall", chance=0.3),
         Slot("chair", lambda f, r: f.chair("dining"), "wall", chance=0.3),
-        Slot("rug", lambda f, r: f.rug(min(2.2, r.long * 0.5), min(1.5, r.short * 0.5)), "center", chance=0.4),
+        Slot(
+            "rug",
+            lambda f, r: f.rug(min(2.2, r.long * 0.5), min(1.5, r.short * 0.5)),
+            "center",
+            chance=0.4,
+        ),
         Slot("picture", lambda f, r: f.picture(), "mount", copies=(1, 3), height=_PICTURE_HEIGHT),
     ),
 }
