@@ -5,7 +5,8 @@ nightstand ...), the SimView category its instances get, and the catalog ids (st
 library versions) that may play it. The lists were picked by hand from the five libraries of
 Debian's ``sweethome3d-furniture`` 1.8: pieces a home has, of a plausible size, without
 characters, vehicles, outdoor pieces, children's furniture or models bundling several objects.
-``tests/scene/test_assets_catalog.py`` checks every id against the real library.
+Models the Debian package ships without a texture they name (several Scopia ones) are not
+listed. ``tests/scene/test_assets_library.py`` checks every id against the real library.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ _ROLES = (
         + _ids(_CCBY, "cafe_set_tonon_chair", "chairWithCushion", "ella_chair_f", "plaidChair")
         + _ids(_CCBY, "kitchenChair", "chair3", "chair4")
         + _ids(_KL, "dining-chair")
-        + _ids(_SC, "chair3", "chair4", "chair", "tubular_chair", "white_kitchen_chair"),
+        + _ids(_SC, "chair3", "chair4", "chair", "white_kitchen_chair"),
     ),
     Role(
         "armchair",
@@ -67,16 +68,15 @@ _ROLES = (
         _ids(_CC0, "couch", "sofa2", "winchesterSofa")
         + _ids(_CCBY, "sofa2", "sofa3", "couch3")
         + _ids(_KL, "futon-couch", "mid-century-sofa")
-        + _ids(_SC, "clear_sofa", "simple_sofa", "beige_sofa", "burlap_sofa", "leather_sofa")
+        + _ids(_SC, "clear_sofa", "simple_sofa", "burlap_sofa", "leather_sofa")
         + _ids(_SC, "sofa_white_beige"),
     ),
-    Role("small_sofa", "couch", _ids(_SC, "beige_sofa_2seats") + _ids(_CC0, "sofa2")),
     Role(
         "double_bed",
         "bed",
         _ids(_CC0, "bed1", "bed2", "bedWithTexture", "bed3")
         + _ids(_CCBY, "lettoCloud")
-        + _ids(_SC, "bed1", "iron_bed"),
+        + _ids(_SC, "bed1"),
     ),
     Role("single_bed", "bed", _ids(_CCBY, "juniorBed") + _ids(_SC, "captains-bed")),
     Role("tv", "tv", _ids(_CC0, "led_tv") + _ids(_SC, "tv")),
@@ -98,7 +98,7 @@ _ROLES = (
         "plant",
         _ids(_CC0, "littlePlant", "cactus", "augalas")
         + _ids(_CCBY, "succulentPlant", "tulip", "tulips", "white_lily")
-        + _ids(_SC, "bonsai-tree", "calla_lily_with_roses"),
+        + _ids(_SC, "bonsai-tree"),
     ),
     Role(
         "dining_table",
@@ -163,8 +163,7 @@ _ROLES = (
         "shelf",
         _ids(_CC0, "bookcase", "shelves", "verticalShelves")
         + _ids(_CCBY, "bookcase")
-        + _ids(_KL, "utility-shelving", "full-bookcase")
-        + _ids(_SC, "kids_shelves"),
+        + _ids(_KL, "utility-shelving", "full-bookcase"),
     ),
     Role("floor_lamp", "lamp", _ids(_KL, "pedestal-vase-lamp") + _ids(_SC, "living_lamp")),
     Role(
@@ -172,7 +171,7 @@ _ROLES = (
         "lamp",
         _ids(_CC0, "desklamp")
         + _ids(_CCBY, "lamp")
-        + _ids(_SC, "desk_lamp2", "little_lamp1", "little_lamp2", "table_lamp", "livingroom_lamp1"),
+        + _ids(_SC, "desk_lamp2", "little_lamp1", "little_lamp2", "table_lamp"),
     ),
     Role("rug", "rug", _ids(_KL, "oriental-rug") + _ids(_SC, "round-carpet")),
     Role("bath_mat", "rug", _ids(_KL, "bathmat")),
@@ -190,7 +189,7 @@ ROLES: dict[str, Role] = {r.name: r for r in _ROLES}
 #: The roles each goal category is played by.
 GOAL_ROLES: dict[str, tuple[str, ...]] = {
     "chair": ("dining_chair", "armchair", "office_chair"),
-    "couch": ("sofa", "small_sofa"),
+    "couch": ("sofa",),
     "bed": ("double_bed", "single_bed"),
     "tv": ("tv", "wall_tv"),
     "toilet": ("toilet",),

@@ -150,9 +150,7 @@ class Sh3dPieceFactory(PieceFactory):
     def couch(self, small: bool = False) -> list[Piece]:
         """A sofa (``small``: at most 1.9 m wide)."""
         fits = (lambda e: e.width <= 190) if small else None
-        return self._single(
-            ("sofa", "small_sofa"), lambda: super(Sh3dPieceFactory, self).couch(small), fits
-        )
+        return self._single(("sofa",), lambda: super(Sh3dPieceFactory, self).couch(small), fits)
 
     def plant(self, small: bool = False) -> list[Piece]:
         """A potted plant (``small``: one for a table)."""
