@@ -6,7 +6,6 @@ import argparse
 from functools import partial
 from pathlib import Path
 
-
 _ROOT_HELP = "assets root (default: $SIMVIEW_ASSETS or ~/.cache/simview/assets)"
 
 
