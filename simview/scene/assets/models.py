@@ -31,7 +31,7 @@ from simview.scene.assets.obj import MtlMaterial, ObjError, parse_mtl, parse_obj
 log = logging.getLogger(__name__)
 
 #: Bump when the conversion changes (invalidates cached models).
-CONVERTER_VERSION = "1"
+CONVERTER_VERSION = "2"
 #: Largest texture side in pixels after conversion.
 MAX_TEXTURE = 256
 #: Materials more transparent than this (MTL ``d``) are left out: glass the ray caster cannot
@@ -263,4 +263,7 @@ def model_for(library: Path, entry: CatalogEntry, cache_dir: Path) -> ModelMesh:
     except (zipfile.BadZipFile, OSError, EOFError) as e:
         raise ModelError(f"{library.name}: {e}") from None
     save_model(path, model)
+    for old in cache_dir.glob(f"{entry.key}-*.npz"):  # conversions of an older version
+        if old != path:
+            old.unlink(missing_ok=True)
     return model

@@ -38,7 +38,7 @@ class ObjMesh:
     """Triangles of one OBJ file.
 
     Attributes:
-        positions: (V, 3) float64 corner positions (one row per triangle corner).
+        positions: (V, 3) float64 positions, one per distinct (``v``, ``vt``) pair used.
         uvs: (V, 2) float64 texture coordinates (OBJ convention, v up); 0 where absent.
         faces: (F, 3) int64 indices into ``positions``.
         face_material: (F,) int64 index into ``material_names``.
@@ -55,7 +55,7 @@ class ObjMesh:
 
 
 def parse_obj(text: str) -> ObjMesh:
-    """Parse OBJ text into corner-expanded triangles.
+    """Parse OBJ text into triangles (polygons fanned from their first corner).
 
     Raises:
         ObjError: no triangles, a vertex index out of range or a malformed number.
@@ -100,14 +100,16 @@ def parse_obj(text: str) -> ObjMesh:
         raise ObjError("non-finite vertex positions")
     cv = np.asarray(corners_v, np.int64)
     ct = np.asarray(corners_t, np.int64)
+    # one vertex per distinct (position, texture coordinate) pair the corners use
+    pairs, inverse = np.unique(np.stack([cv, ct], 1), axis=0, return_inverse=True)
     t = np.asarray(tex, np.float64).reshape(-1, 2)
-    uvs = np.zeros((len(cv), 2), np.float64)
-    has = ct >= 0
-    uvs[has] = t[ct[has]]
+    uvs = np.zeros((len(pairs), 2), np.float64)
+    has = pairs[:, 1] >= 0
+    uvs[has] = t[pairs[has, 1]]
     return ObjMesh(
-        positions=p[cv],
+        positions=p[pairs[:, 0]],
         uvs=uvs,
-        faces=np.arange(len(cv), dtype=np.int64).reshape(-1, 3),
+        faces=inverse.reshape(-1, 3).astype(np.int64),
         face_material=np.asarray(face_mat, np.int64),
         material_names=tuple(sorted(names, key=names.__getitem__)),
         mtllibs=tuple(libs),
