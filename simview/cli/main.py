@@ -18,7 +18,18 @@ from simview import __version__
 from simview.errors import SimViewError
 
 #: CLI modules, in the order their commands are listed.
-MODULES = ("scene", "observe", "models", "memory", "train", "evaluate", "data", "nav", "serve")
+MODULES = (
+    "scene",
+    "assets",
+    "observe",
+    "models",
+    "memory",
+    "train",
+    "evaluate",
+    "data",
+    "nav",
+    "serve",
+)
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -38,6 +38,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default=1,
         help="1, or 2 for a second storey on a floor slab over the first (no stairs)",
     )
+    g.add_argument(
+        "--furniture",
+        choices=("sh3d", "procedural"),
+        default=None,
+        help="Sweet Home 3D models (`simview assets fetch`) or procedural pieces "
+        "(default: sh3d when the library is there)",
+    )
     g.set_defaults(func=_generate)
 
     i = ss.add_parser("info", help="instances per category, floor area, floors, triangles, bounds")
@@ -95,10 +102,17 @@ def _print_help(parser: argparse.ArgumentParser, args: argparse.Namespace) -> in
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from simview.scene.generate import HomeConfig, generate_home
+    from simview.scene.assets.library import default_furniture
+    from simview.scene.generate import generate_home
     from simview.scene.hm3d_io import write_scene
+    from simview.scene.home_config import HomeConfig
 
-    scene = generate_home(args.seed, HomeConfig(storeys=args.storeys))
+    try:  # before the notice below and the generation: a bad --out fails first
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise SimViewError(f"cannot create output directory {args.out}: {e}") from None
+    furniture = args.furniture or default_furniture()
+    scene = generate_home(args.seed, HomeConfig(furniture=furniture, storeys=args.storeys))
     if args.name:
         scene = replace(scene, name=args.name)
     out = write_scene(scene, args.out)

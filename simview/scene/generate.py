@@ -22,12 +22,15 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from simview.errors import SimViewError
 from simview.scene import furniture as fu
+from simview.scene.assets.library import FurnitureLibrary, open_library
+from simview.scene.assets.pieces import Sh3dPieceFactory, used_credits
+from simview.scene.assets.programmes import SH3D
 from simview.scene.builder import MeshBuilder, instance_color
 from simview.scene.home_config import HomeConfig
 from simview.scene.layout import (
@@ -40,7 +43,14 @@ from simview.scene.layout import (
 )
 from simview.scene.pieces import PieceFactory
 from simview.scene.placement import Furnisher
-from simview.scene.programmes import TOP_UPS, PlannedItem, RoomShape, plan_room, top_up_item
+from simview.scene.programmes import (
+    PROCEDURAL,
+    Furnishing,
+    PlannedItem,
+    RoomShape,
+    plan_room,
+    top_up_item,
+)
 from simview.scene.structure import build_structure
 from simview.scene.types import Instance, Scene
 
@@ -55,13 +65,17 @@ _TOP_UP_ORDER = ("bed", "toilet", "couch", "tv", "chair", "plant")
 SLAB = 0.1
 
 
-def generate_home(seed: int, cfg: HomeConfig | None = None) -> Scene:
+def generate_home(
+    seed: int, cfg: HomeConfig | None = None, *, library: FurnitureLibrary | None = None
+) -> Scene:
     """Generate a furnished home of one storey (or two, ``cfg.storeys``).
 
     Args:
         seed: the home's seed; the same seed (and config) gives identical arrays.
         cfg: parameters (defaults: 3-6 rooms, 60-130 m², at least 1 bed, 1 toilet and
-            3 each of chair, couch, tv, plant).
+            3 each of chair, couch, tv, plant; procedural furniture).
+        library: the furniture libraries for ``cfg.furniture == "sh3d"`` (default: those under
+            the assets root, :func:`~simview.scene.assets.library.open_library`).
 
     Returns:
         :class:`Scene` named ``home-{seed:04d}``: metres, y up, floor at y = 0; one instance per
@@ -69,23 +83,33 @@ def generate_home(seed: int, cfg: HomeConfig | None = None) -> Scene:
         furniture object. ``meta`` holds ``seed``, ``rooms`` (kind and rectangle per room),
         ``doors`` and ``floor_area`` (m²). A two-storey home also has ``storeys`` (2) and
         ``floors`` (``storey``, ``floor_y`` per storey); its rooms and doors name their
-        ``storey`` and the upper rooms' indices (and regions) follow the lower ones.
+        ``storey`` and the upper rooms' indices (and regions) follow the lower ones. A home
+        with library furniture also has ``furniture`` (``"sh3d"``) and ``attribution`` (model,
+        id, creator, library, license per model used).
 
     Raises:
-        SimViewError: when the seed is negative or no layout satisfies the config.
+        SimViewError: when the seed is negative, no layout satisfies the config, or
+            ``cfg.furniture`` is ``"sh3d"`` and no library is there (says how to fetch it).
     """
     if int(seed) < 0:
         raise SimViewError(f"seed must be >= 0, got {seed}")
     cfg = cfg or HomeConfig()
-    lower, footprint = _storey(int(seed), cfg, 0, None)
+    if cfg.furniture == "sh3d" and library is None:
+        library = open_library()
+    lib = library if cfg.furniture == "sh3d" else None
+    lower, footprint = _storey(int(seed), cfg, 0, None, lib)
     if cfg.storeys == 1:
         return lower
-    upper, _ = _storey(int(seed), cfg, 1, footprint)
+    upper, _ = _storey(int(seed), cfg, 1, footprint, lib)
     return stack_storeys(lower, upper, cfg.wall_height + SLAB)
 
 
 def _storey(
-    seed: int, cfg: HomeConfig, storey: int, footprint: tuple[float, float] | None
+    seed: int,
+    cfg: HomeConfig,
+    storey: int,
+    footprint: tuple[float, float] | None,
+    library: FurnitureLibrary | None,
 ) -> tuple[Scene, tuple[float, float]]:
     """The first attempt at one storey that succeeds, and its footprint (width, depth)."""
     mins = dict(cfg.min_goal_counts)
@@ -93,7 +117,7 @@ def _storey(
         key = [seed, attempt] if storey == 0 else [seed, attempt, storey]
         rng = np.random.default_rng(key)
         try:
-            scene, size = _attempt(rng, seed, cfg, mins, footprint)
+            scene, size = _attempt(rng, seed, cfg, mins, footprint, library)
         except GenerationFailed as e:
             log.debug("home %d storey %d attempt %d failed: %s", seed, storey, attempt, e)
             continue
@@ -136,7 +160,8 @@ def _attempt(
     seed: int,
     cfg: HomeConfig,
     mins: dict[str, int],
-    footprint: tuple[float, float] | None = None,
+    footprint: tuple[float, float] | None,
+    library: FurnitureLibrary | None,
 ) -> tuple[Scene, tuple[float, float]]:
     width, depth, rects, cuts = split_footprint(rng, cfg, footprint)
     kinds = assign_kinds(rng, rects)
@@ -150,23 +175,24 @@ def _attempt(
     build_structure(home, rooms, doors, cuts, width, depth)
     if not home.connected():
         raise GenerationFailed("rooms are not connected")
-    factory = PieceFactory(home)
-    plans = [plan_room(rng, factory, shapes[rm.index]) for rm in rooms]
+    factory = PieceFactory(home) if library is None else Sh3dPieceFactory(home, library)
+    style = PROCEDURAL if library is None else SH3D
+    plans = [plan_room(rng, factory, shapes[rm.index], style.programmes) for rm in rooms]
     by_kind: dict[str, list[int]] = {}
     for rm in rooms:
         by_kind.setdefault(rm.kind, []).append(rm.index)
-    _top_up_plans(rng, factory, plans, shapes, by_kind, mins)
+    _top_up_plans(rng, factory, plans, shapes, by_kind, mins, style)
     for rm in rooms:
         _furnish_room(rng, home, rm, interiors[rm.index], *plans[rm.index])
     for cat, n in mins.items():
         if home.counts.get(cat, 0) < n:
             # one more chance: add to any eligible room
-            top_up = TOP_UPS.get(cat)
+            top_up = style.top_ups.get(cat)
             kinds_for = top_up.room_kinds if top_up is not None else ()
             for i in [i for kind in kinds_for for i in by_kind.get(kind, [])] * 2:
                 if home.counts.get(cat, 0) >= n:
                     break
-                item = top_up_item(cat, rng, factory, shapes[i])
+                item = top_up_item(cat, rng, factory, shapes[i], style.top_ups)
                 home.place(
                     item.make(), i, item.placement.mode, height=item.placement.height, tries=60
                 )
@@ -188,6 +214,10 @@ def _attempt(
             ],
         }
     )
+    if isinstance(factory, Sh3dPieceFactory):
+        credits = used_credits(scene.materials, scene.face_material, factory.credits)
+        scene.meta["furniture"] = "sh3d"
+        scene.meta["attribution"] = [dataclasses.asdict(c) for c in credits]
     return scene, (width, depth)
 
 
@@ -230,6 +260,15 @@ def stack_storeys(lower: Scene, upper: Scene, floor_y: float) -> Scene:
     if lower.vertex_colors is not None and upper.vertex_colors is not None:
         colours = np.concatenate([lower.vertex_colors, upper.vertex_colors])
     meta = dict(lower.meta)
+    credits = [
+        c
+        for part in (lower, upper)
+        for c in cast(list[dict[str, Any]], part.meta.get("attribution") or [])
+    ]
+    if credits:  # each model used on either storey, credited once
+        meta["attribution"] = [
+            dict(t) for t in dict.fromkeys(tuple(sorted(c.items())) for c in credits)
+        ]
     meta.update(
         {
             "storeys": 2,
@@ -272,6 +311,7 @@ def _top_up_plans(
     shapes: list[RoomShape],
     by_kind: dict[str, list[int]],
     mins: dict[str, int],
+    style: Furnishing,
 ) -> None:
     """Add required items of the goal categories the programmes plan too few of (by tag)."""
     planned: dict[str, int] = {}
@@ -284,12 +324,12 @@ def _top_up_plans(
     )
     for cat in _TOP_UP_ORDER:
         need = mins.get(cat, 0) - planned.get(cat, 0)
-        targets = [i for kind in TOP_UPS[cat].room_kinds for i in by_kind.get(kind, [])]
+        targets = [i for kind in style.top_ups[cat].room_kinds for i in by_kind.get(kind, [])]
         if not targets:
             continue
         for k in range(max(0, need)):
             room = targets[k % len(targets)]
-            plans[room][0].append(top_up_item(cat, rng, factory, shapes[room]))
+            plans[room][0].append(top_up_item(cat, rng, factory, shapes[room], style.top_ups))
 
 
 def _furnish_room(

@@ -6,6 +6,9 @@ from dataclasses import dataclass
 
 from simview.errors import SimViewError
 
+#: Where a home's furniture comes from.
+FURNITURE = ("procedural", "sh3d")
+
 _DEFAULT_MIN_GOALS = (
     ("bed", 1),
     ("chair", 3),
@@ -33,6 +36,8 @@ class HomeConfig:
         max_attempts: layouts tried before giving up (per storey).
         storeys: 1, or 2 for an upper storey of the same footprint on a floor slab over the
             ground floor (no stairs: the robot explores each floor on its own).
+        furniture: ``"procedural"`` (parametrised boxes and cylinders) or ``"sh3d"`` (models of
+            the Sweet Home 3D libraries, ``simview assets fetch``).
     """
 
     min_rooms: int = 3
@@ -46,6 +51,7 @@ class HomeConfig:
     texture_size: int = 256
     max_attempts: int = 60
     storeys: int = 1
+    furniture: str = "procedural"
 
     def __post_init__(self) -> None:
         """Reject impossible configurations."""
@@ -71,3 +77,5 @@ class HomeConfig:
             raise SimViewError("max_attempts must be >= 1")
         if self.storeys not in (1, 2):
             raise SimViewError(f"storeys must be 1 or 2, got {self.storeys!r}")
+        if self.furniture not in FURNITURE:
+            raise SimViewError(f"furniture must be one of {FURNITURE}, got {self.furniture!r}")
