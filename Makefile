@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEMO_OUT ?= demo_out
 
-.PHONY: demo test test-fast lint bench install clean browser
+.PHONY: demo test test-fast lint bench install clean browser assets
 
 $(BIN)/python:
 	@command -v $(PY) >/dev/null 2>&1 || { echo "error: $(PY) not found (SimView needs Python 3.11)"; exit 1; }
@@ -31,10 +31,18 @@ browser:
 	  fi; \
 	fi
 
-demo: $(STAMP)
+# The Sweet Home 3D furniture libraries (Debian's sweethome3d-furniture, fetched with apt-get
+# download, no root needed) into ~/.cache/simview/assets; as root, the package lists are
+# refreshed first when the download finds none.
+assets: $(STAMP)
+	@$(BIN)/simview assets list >/dev/null 2>&1 || $(BIN)/simview assets fetch \
+	  || { [ "$$(id -u)" = 0 ] && apt-get update -qq && $(BIN)/simview assets fetch; } \
+	  || echo "note: no furniture library; homes get procedural furniture (see docs/assets.md)"
+
+demo: $(STAMP) assets
 	$(BIN)/simview demo --out $(DEMO_OUT)
 
-test: $(STAMP) browser
+test: $(STAMP) browser assets
 	$(BIN)/python -m pytest -q
 
 test-fast: $(STAMP)

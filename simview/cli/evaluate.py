@@ -207,12 +207,22 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     cfg = demo_config(**_overrides(args))
-    outcome = run_demo(args.out, seeds=args.seeds, cfg=cfg, overwrite=args.overwrite, progress=_say)
+    outcome = run_demo(
+        args.out,
+        seeds=args.seeds,
+        furniture=args.furniture,
+        two_storeys=args.two_storeys,
+        cfg=cfg,
+        overwrite=args.overwrite,
+        progress=_say,
+    )
     _print_outcome(outcome, t0)
     return 0
 
 
 def _seeds(text: str) -> tuple[int, ...]:
+    if text.strip().lower() == "none":
+        return ()
     try:
         return tuple(int(s) for s in text.split(",") if s.strip())
     except ValueError:
@@ -278,6 +288,20 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     d.add_argument("--out", type=Path, required=True, metavar="DIR")
     d.add_argument("--seeds", type=_seeds, default=(0, 1, 2), help="home seeds (default 0,1,2)")
+    d.add_argument(
+        "--furniture",
+        choices=("sh3d", "procedural"),
+        default=None,
+        help="Sweet Home 3D models or procedural pieces (default: sh3d when `simview assets "
+        "fetch` has put the library in place, else procedural)",
+    )
+    d.add_argument(
+        "--two-storeys",
+        type=_seeds,
+        default=(2,),
+        metavar="SEEDS",
+        help="seeds whose homes have two storeys (default 2; 'none' for none)",
+    )
     d.add_argument(
         "--overwrite", action="store_true", help="use a non-empty directory that is not a demo's"
     )

@@ -28,13 +28,17 @@ from simview.eval.config import EvalConfig, demo_config
 from simview.eval.run import EvalOutcome, evaluate
 from simview.eval.stages import Progress, Timings
 from simview.io import atomic_write
+from simview.scene.assets.library import default_furniture
 from simview.scene.generate import generate_home
 from simview.scene.hm3d_io import write_scene
+from simview.scene.home_config import HomeConfig
 
 __all__ = ["DEMO_MARKER", "DEMO_SEEDS", "generate_homes", "run_demo"]
 
 #: Seeds of the demo's homes.
 DEMO_SEEDS = (0, 1, 2)
+#: Seeds of the demo whose homes have two storeys (real homes have several floors).
+DEMO_TWO_STOREYS = (2,)
 #: File that marks a directory as a demo's own output (so a re-run may reuse it).
 DEMO_MARKER = "demo.json"
 
@@ -44,9 +48,23 @@ def _scene_files(d: Path) -> list[Path]:
 
 
 def generate_homes(
-    out: Path, seeds: Sequence[int], timings: Timings, progress: Progress | None = None
+    out: Path,
+    seeds: Sequence[int],
+    timings: Timings,
+    progress: Progress | None = None,
+    *,
+    furniture: str = "procedural",
+    two_storeys: Sequence[int] = (),
 ) -> list[Path]:
-    """Generate (or reuse) one procedural home per seed under ``out/homes/home-<seed>``.
+    """Generate (or reuse) one home per seed under ``out/homes/home-<seed>``.
+
+    Args:
+        out: the demo directory.
+        seeds: home seeds.
+        timings: the timer the generation is added to.
+        progress: called with one line per home.
+        furniture: ``"sh3d"`` (Sweet Home 3D models) or ``"procedural"``.
+        two_storeys: seeds whose homes get a second storey.
 
     Returns:
         The scene directories, in seed order.
@@ -56,17 +74,19 @@ def generate_homes(
     for seed in seeds:
         d = out / "homes" / f"home-{seed}"
         stamp = out / "homes" / f"home-{seed}.stamp.json"
-        key = stage_key({"seed": seed, "simview": __version__})
+        home_cfg = HomeConfig(furniture=furniture, storeys=2 if seed in two_storeys else 1)
+        what = {"seed": seed, "furniture": furniture, "storeys": home_cfg.storeys}
+        key = stage_key({**what, "simview": __version__})
         t0 = time.perf_counter()
         if is_fresh(stamp, key, [d]) and any(d.glob("*.semantic.txt")):
             timings.add(d.name, "generate", time.perf_counter() - t0, True)
             say(f"[{d.name}] generate: reusing {d}")
         else:
-            say(f"[{d.name}] generate (seed {seed}) ...")
-            scene = generate_home(seed)
+            say(f"[{d.name}] generate (seed {seed}, {furniture}, {home_cfg.storeys} storey(s)) ...")
+            scene = generate_home(seed, home_cfg)
             write_scene(scene, d)
             dt = time.perf_counter() - t0
-            write_stamp(stamp, key, {"seed": seed, "files": [p.name for p in _scene_files(d)]}, dt)
+            write_stamp(stamp, key, {**what, "files": [p.name for p in _scene_files(d)]}, dt)
             timings.add(d.name, "generate", dt, False)
             say(f"[{d.name}] generate: {dt:.1f} s")
         dirs.append(d)
@@ -77,6 +97,8 @@ def run_demo(
     out_dir: Path,
     *,
     seeds: Sequence[int] = DEMO_SEEDS,
+    furniture: str | None = None,
+    two_storeys: Sequence[int] = DEMO_TWO_STOREYS,
     cfg: EvalConfig | None = None,
     overwrite: bool = False,
     progress: Progress | None = None,
@@ -88,6 +110,9 @@ def run_demo(
             An existing directory is reused when it is an earlier demo's (``demo.json``);
             any other non-empty directory is refused unless ``overwrite``.
         seeds: home seeds.
+        furniture: ``"sh3d"`` or ``"procedural"``; None: sh3d when the library is there
+            (``simview assets fetch``), else procedural with a one-line warning.
+        two_storeys: seeds whose homes have two storeys.
         cfg: evaluation settings (default :func:`demo_config`).
         overwrite: allow a non-empty directory that is not a demo's.
         progress: called with one line per stage.
@@ -109,10 +134,18 @@ def run_demo(
         )
     out.mkdir(parents=True, exist_ok=True)
     cfg = cfg or demo_config()
-    marker: dict[str, Any] = {"seeds": list(seeds), "simview_version": __version__}
+    furniture = furniture or default_furniture()
+    marker: dict[str, Any] = {
+        "seeds": list(seeds),
+        "furniture": furniture,
+        "two_storeys": list(two_storeys),
+        "simview_version": __version__,
+    }
     atomic_write(out / DEMO_MARKER, json.dumps(marker) + "\n")
     timings = Timings()
-    homes = generate_homes(out, seeds, timings, progress)
+    homes = generate_homes(
+        out, seeds, timings, progress, furniture=furniture, two_storeys=two_storeys
+    )
     return evaluate(
         homes,
         out,
@@ -120,5 +153,9 @@ def run_demo(
         overwrite=True,
         progress=progress,
         timings=timings,
-        extra_settings={"demo_seeds": list(seeds)},
+        extra_settings={
+            "demo_seeds": list(seeds),
+            "demo_furniture": furniture,
+            "demo_two_storeys": [s for s in seeds if s in two_storeys],
+        },
     )

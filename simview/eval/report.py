@@ -417,6 +417,11 @@ def render_html(results: dict[str, Any], figure_dir: Path | None = None) -> str:
             f"<figure id='fig-{e(name)}'><img alt='{e(name)}' src='data:image/png;base64,{data}'>"
             f"<figcaption>{e(fig.get('caption', name))}</figcaption></figure>"
         )
+    if results.get("credits"):
+        out.append("<h2>Furniture models</h2>")
+        for c in results["credits"]:
+            lines = "\n".join(c["attribution"])
+            out.append(f"<details><summary>{e(c['home'])}</summary><pre>{e(lines)}</pre></details>")
     out.append("<h2>Settings</h2><pre>")
     out.append(e(json.dumps(results.get("settings", {}), indent=2, sort_keys=True)))
     out.append("</pre>")

@@ -131,9 +131,22 @@ def evaluate(
     results = build_results(
         cfg, sources, plans, v_plans, n_plans, scores, figures, per_stage, extra_settings
     ).to_json()
+    credits = _credits(sources)
+    if credits:
+        results["credits"] = credits
     paths = write_report(results, out)
     paths["timings"] = _write_timings(out, cache.timings, cfg)
     return EvalOutcome(results, paths)
+
+
+def _credits(sources: Sequence[HomeSource]) -> list[dict[str, Any]]:
+    """Each home's ``ATTRIBUTION.txt`` (models from furniture libraries and their licenses)."""
+    out = []
+    for h in sources:
+        f = h.scene_dir / "ATTRIBUTION.txt" if h.scene_dir is not None else None
+        if f is not None and f.is_file():
+            out.append({"home": h.name, "attribution": f.read_text(encoding="utf-8").splitlines()})
+    return out
 
 
 def _write_timings(out: Path, timings: Timings, cfg: EvalConfig) -> Path:
