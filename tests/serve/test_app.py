@@ -98,14 +98,18 @@ def test_query_equals_simview_query_json(server, tiny_home):
             r = c.post("/v1/homes/home-a/query?top_k=3", files={"image": path.read_bytes()})
             assert r.status_code == 200, r.text
             got = r.json()
-            for key in ("instance_id", "category", "score", "position", "goal"):
+            # the same record; scores equal up to float rounding between two processes (the
+            # CPU kernels may sum in another order with another thread count)
+            for key in ("instance_id", "category", "position", "goal"):
                 assert got[key] == want[key], key
+            assert got["score"] == pytest.approx(want["score"], abs=1e-5)
             assert got["instance_id"] == iid and got["home"] == "home-a"
-            assert [
-                (e["instance_id"], e["category"], e["score"], e["obs_id"]) for e in got["ranking"]
-            ] == [
-                (e["instance_id"], e["category"], e["score"], e["obs_id"]) for e in want["ranking"]
+            assert [(e["instance_id"], e["category"], e["obs_id"]) for e in got["ranking"]] == [
+                (e["instance_id"], e["category"], e["obs_id"]) for e in want["ranking"]
             ]
+            assert [e["score"] for e in got["ranking"]] == pytest.approx(
+                [e["score"] for e in want["ranking"]], abs=1e-5
+            )
             assert (
                 got["ranking"][0]["crop_url"]
                 == f"/v1/homes/home-a/crops/{want['ranking'][0]['obs_id']}.png"
