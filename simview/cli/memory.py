@@ -13,7 +13,7 @@ from simview.errors import SimViewError
 if TYPE_CHECKING:
     from simview.memory.store import Memory
     from simview.nav.goal import GoalContext
-    from simview.nav.locate import FoundInstance
+    from simview.nav.locate import Found, FoundInstance
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -37,7 +37,28 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
     p.add_argument("--dtype", choices=("float32", "float16"), default="float32")
+    p.add_argument(
+        "--no-calibrate",
+        action="store_true",
+        help="skip the 'is it in this home' calibration (answers are then uncalibrated)",
+    )
     p.set_defaults(func=_register)
+
+    c = sub.add_parser(
+        "calibrate",
+        help="calibrate a memory's 'is it in this home' confidence",
+        description="Fit the confidence that a query's object is in this home from the memory's "
+        "own views (held-out blocks of each instance against the memory without them, and with "
+        "their instance removed) and store it as MEM_DIR/calibration.json (docs/queries.md).",
+    )
+    c.add_argument("mem_dir", type=Path, metavar="MEM_DIR")
+    c.add_argument("--seed", type=int, default=0, help="seed of the held-out draws (0)")
+    c.add_argument("--folds", type=int, default=3, help="blocks per instance, one held out (3)")
+    c.add_argument("--views", type=int, default=4, help="held-out views per instance (4)")
+    c.add_argument(
+        "--operating-point", type=float, default=0.5, help="confidence of 'found' (0.5)"
+    )
+    c.set_defaults(func=_calibrate)
 
     q = sub.add_parser(
         "query",
@@ -55,6 +76,20 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     q.add_argument("--weights", type=Path, default=None, help="weights instead of the recorded")
     q.add_argument("--batch-size", type=int, default=64)
     q.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    q.add_argument(
+        "--crop",
+        choices=("auto", "full", "given"),
+        default=None,
+        help="how a photo is cut: auto (default; the whole photo and candidate regions, each "
+        "instance scored by its best region), full (the image as given, one region), given "
+        "(the --box); docs/queries.md",
+    )
+    q.add_argument(
+        "--box",
+        default=None,
+        metavar="X0,Y0,X1,Y1",
+        help="the object's box in pixels of the upright photo (implies --crop given)",
+    )
     v = q.add_argument_group("keypoint verification")
     v.add_argument("--verify", action="store_true", help="re-rank by keypoint verification")
     v.add_argument("--verify-top", type=int, default=5, help="instances verified (N = 5)")
@@ -84,11 +119,48 @@ def _register(args: argparse.Namespace) -> int:
     with output_lock(out, "memory directory"):
         check_output(out, overwrite=True, marker="header.json", what="memory directory")
         mem = _build_or_append(args, out, exists)
+        note = _calibrate_memory(mem) if not args.no_calibrate else "uncalibrated (--no-calibrate)"
         path = mem.save(out)
     h = mem.header
     print(
         f"{path}: {h.count} vectors of {h.n_instances} instances "
-        f"({h.encoder}, d={h.dim}, {h.dtype}, {len(h.sources)} source(s))"
+        f"({h.encoder}, d={h.dim}, {h.dtype}, {len(h.sources)} source(s)); {note}"
+    )
+    return 0
+
+
+def _calibrate_memory(mem: Memory) -> str:
+    """Calibrate ``mem`` in place when it can be; one line saying what happened."""
+    from simview.memory.calibrate import calibrate
+
+    try:
+        mem.calibration = calibrate(mem)
+    except SimViewError as e:
+        return f"uncalibrated ({e})"
+    c = mem.calibration
+    return f"calibrated: found at score >= {c.threshold:.4f} (AUROC {c.auroc:.3f} on its own views)"
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from simview.io import output_lock
+    from simview.memory.calibrate import CalibrationConfig, calibrate
+    from simview.memory.files import save_calibration
+    from simview.memory.store import Memory
+
+    cfg = CalibrationConfig(
+        folds=args.folds,
+        per_instance=args.views,
+        seed=args.seed,
+        operating_point=args.operating_point,
+    )
+    out = args.mem_dir.expanduser().resolve()
+    mem = Memory.load(out)
+    cal = calibrate(mem, cfg)
+    with output_lock(out, "memory directory"):
+        path = save_calibration(out, cal)
+    print(
+        f"{path}: found at score >= {cal.threshold:.4f} (confidence >= {cal.operating_point}); "
+        f"{cal.positives} held-out views, AUROC {cal.auroc:.3f} on the memory's own views"
     )
     return 0
 
@@ -133,13 +205,33 @@ def _scores(r: FoundInstance) -> str:
     return f"score {r.score:.4f} (cosine {r.cosine:.4f}, {r.inliers} inliers)"
 
 
+def _verdict(f: Found) -> str:
+    """The answer's lead: 'not in this home ... closest:' below the operating point."""
+    return "" if f.found else "not in this home as far as I know — closest: "
+
+
+def _conf(f: Found) -> str:
+    reg = "" if f.region is None else "region " + ",".join(str(v) for v in f.region) + " "
+    if f.confidence is None:
+        return reg + "confidence uncalibrated "
+    return reg + f"confidence {f.confidence:.2f} "
+
+
 def _query(args: argparse.Namespace) -> int:
     from simview.memory.store import Memory
     from simview.nav.goal import goal_context
     from simview.nav.locate import locate
 
+    from simview.observe.regions import parse_box
+
     if args.top_k < 1:
         raise SimViewError(f"--top-k must be >= 1, got {args.top_k}")
+    crop = args.crop or ("given" if args.box is not None else "auto")
+    if crop == "given" and args.box is None:
+        raise SimViewError("--crop given needs --box x0,y0,x1,y1 (pixels of the upright photo)")
+    if args.box is not None and crop != "given":
+        raise SimViewError(f"--box is only used with --crop given, not --crop {crop}")
+    boxes = None if args.box is None else [parse_box(args.box)] * len(args.images)
     verify = matcher = None
     if args.verify:
         from simview.verify.keypoints import KeypointConfig, KeypointMatcher
@@ -173,6 +265,8 @@ def _query(args: argparse.Namespace) -> int:
         precision=args.precision,
         verify=verify,
         matcher=matcher,
+        crop=crop,
+        boxes=boxes,
     )
     lines = []
     for f in found:
@@ -181,9 +275,9 @@ def _query(args: argparse.Namespace) -> int:
             lines.append(json.dumps(f.to_json()))
         else:
             lines.append(
-                f"{f.image}: instance {best.instance_id} ({best.category}) {_scores(best)} "
-                f"position {_fmt(best.position)} goal {_fmt(f.goal)} "
-                f"({f.seconds * 1000:.0f} ms)"
+                f"{f.image}: {_verdict(f)}instance {best.instance_id} ({best.category}) "
+                f"{_scores(best)} position {_fmt(best.position)} goal {_fmt(f.goal)} "
+                f"{_conf(f)}({f.seconds * 1000:.0f} ms)"
             )
             for rank, r in enumerate(f.ranking[1:], start=2):
                 lines.append(f"  {rank}. instance {r.instance_id} ({r.category}) {_scores(r)}")

@@ -13,7 +13,13 @@ A memory directory (docs/contracts.md, memory) holds
 - ``header.json``: ``format_version`` (int), ``encoder``, ``encoder_spec``, ``weights``,
   ``weights_sha256``, ``preprocess``, ``dim``, ``simview_version``, ``sources`` (one entry per
   observation directory: ``path``, ``scene``, ``scene_dir``, ``free_space_dir``, ``n_obs``,
-  ``obs_id_offset``), ``dtype``, ``count``, ``n_instances``, ``precision``, ``created``.
+  ``obs_id_offset``), ``dtype``, ``count``, ``n_instances``, ``precision``, ``created``;
+- ``calibration.json`` (optional; memories written before it, or by ``Memory.save`` without a
+  calibration, lack it and answer "uncalibrated"): the "is it in this home" calibration of
+  :mod:`simview.memory.calibrate` (:class:`Calibration`: ``method``, ``slope``, ``intercept``,
+  ``threshold``, ``operating_point``, ``positives``, ``negatives``, ``auroc``, ``count`` (the
+  vectors it was computed on; a calibration of another count is ignored with a warning),
+  ``settings``, ``created``).
 
 obs_ids stay unique when several observation directories are registered (at once or with
 ``append``): the obs_ids of source ``s`` are shifted by ``sources[s].obs_id_offset``
@@ -45,10 +51,13 @@ import pyarrow.parquet as pq
 
 from simview import __version__, validate
 from simview.errors import SimViewError
-from simview.io import StagedDir, recover_swap
+from simview.io import StagedDir, recover_swap, write_json
 from simview.memory.encoding import EncoderSignature
 
 log = logging.getLogger(__name__)
+
+#: The optional calibration file of a memory directory.
+CALIBRATION_FILE = "calibration.json"
 
 #: Memory format version written by this code; newer versions are refused on load.
 FORMAT_VERSION = 1
@@ -151,6 +160,86 @@ class MemoryHeader:
 
 
 @dataclass(frozen=True)
+class Calibration:
+    """The memory's "is it in this home" calibration (:mod:`simview.memory.calibrate`).
+
+    confidence(s) = 1 / (1 + exp(-(slope · s + intercept))) for an answer's top score s;
+    the answer is ``found`` when confidence ≥ ``operating_point``, i.e. s ≥ ``threshold``.
+
+    Attributes:
+        method: how it was computed (``"held-out-blocks/1"``).
+        slope: logistic slope on the score.
+        intercept: logistic intercept.
+        threshold: the top score at the operating point.
+        operating_point: the confidence at and above which an answer is ``found``.
+        positives: held-out views scored against the memory without their block.
+        negatives: the same views scored with their instance removed.
+        auroc: AUROC of the top score, positives against negatives.
+        count: vectors of the memory it was computed on.
+        settings: the calibration settings (folds, views per instance, seed, ridge).
+        created: ISO time.
+    """
+
+    method: str
+    slope: float
+    intercept: float
+    threshold: float
+    operating_point: float
+    positives: int
+    negatives: int
+    auroc: float
+    count: int
+    settings: dict[str, Any]
+    created: str = ""
+
+    def confidence(self, score: float) -> float:
+        """The calibrated confidence that an answer of top score ``score`` is in this home."""
+        z = self.slope * float(score) + self.intercept
+        return float(1.0 / (1.0 + np.exp(-np.clip(z, -60.0, 60.0))))
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-compatible dict."""
+        return asdict(self)
+
+
+def save_calibration(mem_dir: Path | str, cal: Calibration) -> Path:
+    """Write ``calibration.json`` into an existing memory directory (atomically)."""
+    d = Path(mem_dir).expanduser().resolve()
+    if not (d / "header.json").is_file():
+        raise SimViewError(f"{d}: not a memory directory (no header.json)")
+    return write_json(d / CALIBRATION_FILE, cal.to_json())
+
+
+def load_calibration(mem_dir: Path | str, count: int | None = None) -> Calibration | None:
+    """The memory's calibration, None when it has none (or one made for other vectors).
+
+    Args:
+        mem_dir: the memory directory.
+        count: the memory's vector count; a calibration of another count is stale (the memory
+            was appended to since) and ignored with a warning.
+
+    Raises:
+        SimViewError: a ``calibration.json`` that is not valid JSON or lacks fields.
+    """
+    p = Path(mem_dir).expanduser().resolve() / CALIBRATION_FILE
+    if not p.is_file():
+        return None
+    try:
+        d = json.loads(p.read_text())
+        fields = {k: d[k] for k in Calibration.__dataclass_fields__ if k in d}
+        cal = Calibration(**fields)
+        for name in ("slope", "intercept", "threshold", "operating_point", "auroc"):
+            validate.finite(float(getattr(cal, name)), f"{p}: {name}")
+    except (ValueError, OSError, TypeError) as e:
+        raise SimViewError(f"{p}: not a valid calibration ({e}); run `simview calibrate`") from None
+    if count is not None and cal.count != count:
+        log.warning("%s: made for %d vectors, the memory has %d; run `simview calibrate`",
+                    p, cal.count, count)  # fmt: skip
+        return None
+    return cal
+
+
+@dataclass(frozen=True)
 class InstanceRecord:
     """One instance of the memory.
 
@@ -185,6 +274,7 @@ class MemoryContents:
     source: np.ndarray
     source_obs_id: np.ndarray
     instances: dict[int, InstanceRecord]
+    calibration: Calibration | None = None
 
 
 def vec3(v: Any) -> tuple[float, float, float] | None:
@@ -251,6 +341,11 @@ def _write_files(m: MemoryContents, d: Path) -> None:
         cols[name] = pa.array([b[j] for b in bounds], pa.float64())
     cols["n_obs"] = pa.array([r.n_obs for r in recs], pa.int32())
     _write_parquet(pa.table(cols), d / "instances.parquet")
+    if m.calibration is not None and m.calibration.count == len(m.vectors):
+        with open(d / CALIBRATION_FILE, "w") as fc:
+            json.dump(m.calibration.to_json(), fc, indent=2)
+            fc.flush()
+            os.fsync(fc.fileno())
     # The header goes last: a directory with header.json is complete.
     with open(d / "header.json", "w") as fh:
         json.dump(m.header.to_json(), fh, indent=2)
@@ -336,6 +431,7 @@ def load_memory_dir(mem_dir: Path | str, *, mmap: bool = True) -> MemoryContents
         source,
         np.asarray(obs["source_obs_id"].to_numpy(), np.int64),
         instances,
+        load_calibration(d, header.count),
     )
 
 

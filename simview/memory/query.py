@@ -8,6 +8,10 @@ refused. With ``verify`` the global ranking is
 re-ranked by keypoint verification (:func:`simview.verify.rerank.verify_rankings`: ALIKED +
 LightGlue + RANSAC on the top-N instances' best M crops, score' = cos + λ·min(inliers, cap)/cap).
 
+Whole photos: with ``crop="auto"`` (or ``"given"`` and a box per image) the photo is cut into
+regions and each instance scored by its best region (:mod:`simview.memory.photo`); the winning
+region is the answer's ``region``.
+
 Latency: each answer's ``seconds`` is the batch's embedding + retrieval wall-clock divided by the
 number of images, plus, when verifying, that image's own verification wall-clock.
 """
@@ -47,11 +51,14 @@ class QueryAnswer:
             :class:`~simview.verify.rerank.VerifiedRanking` when verified: the same ``best``
             and ``instances``, each with ``cosine`` and ``inliers``).
         seconds: wall-clock seconds spent on this query (see the module docstring).
+        region: (x0, y0, x1, y1) of the upright photo that scored best (None: the image was
+            embedded as given, ``crop="full"`` of the paper's crops).
     """
 
     image: str
     ranking: Ranking | VerifiedRanking
     seconds: float = 0.0
+    region: tuple[int, int, int, int] | None = None
 
     @property
     def verified(self) -> bool:
@@ -73,14 +80,15 @@ def check_images(images: Sequence[Path | str]) -> list[Path]:
 def _decode(images: Sequence[Path | str]) -> list[tuple[Path, np.ndarray]]:
     """Each query image's path and its (H, W, 3) uint8 pixels (:func:`simview.images.open_rgb`).
 
-    EXIF orientation is not applied: the pixels are embedded and verified as stored.
+    The EXIF orientation is applied (a phone's photo comes out upright; boxes and regions are
+    in the upright image's pixels).
     """
     out = []
     for p in images:
         path = Path(p).expanduser()
         if not path.is_file():
             raise SimViewError(f"query image {p} does not exist")
-        out.append((path, open_rgb(path, what="query image", exif_transpose=False)))
+        out.append((path, open_rgb(path, what="query image")))
     return out
 
 
@@ -119,6 +127,8 @@ def answer_queries(
     precision: str = "auto",
     verify: VerifyConfig | None = None,
     matcher: Matcher | None = None,
+    crop: str = "full",
+    boxes: Sequence[tuple[int, int, int, int] | None] | None = None,
 ) -> list[QueryAnswer]:
     """Retrieve the instance for each query image.
 
@@ -138,6 +148,9 @@ def answer_queries(
             retrieved for it; the answer keeps ``n_instances`` of them.
         matcher: the keypoint matcher for ``verify`` (default: a new
             :class:`~simview.verify.keypoints.KeypointMatcher`).
+        crop: ``"full"`` (embed each image as given), ``"auto"`` (whole photo: best of the
+            candidate regions) or ``"given"`` (the box of ``boxes``).
+        boxes: one box (x0, y0, x1, y1) or None per image, for ``crop="given"``.
 
     Returns:
         One answer per image, in order.
@@ -158,15 +171,28 @@ def answer_queries(
     else:
         memory.check_encoder(encoder)
     t0 = time.perf_counter()
-    q = encoding.embed(
-        encoder, [rgb for _, rgb in decoded], batch_size=batch_size, precision=precision
-    )
     n_take = n_instances
     if verify is not None and n_instances is not None:
         n_take = max(n_instances, verify.top_n)
-    rankings: Sequence[Ranking | VerifiedRanking] = retrieve(
-        memory, q, top_k=top_k, aggregate=aggregate, n_instances=n_take, encoder=encoder
-    )
+    regions: list[tuple[int, int, int, int] | None] = [None] * len(paths)
+    rankings: Sequence[Ranking | VerifiedRanking]
+    if crop == "full" and boxes is None:
+        q = encoding.embed(
+            encoder, [rgb for _, rgb in decoded], batch_size=batch_size, precision=precision
+        )
+        rankings = retrieve(
+            memory, q, top_k=top_k, aggregate=aggregate, n_instances=n_take, encoder=encoder
+        )
+    else:
+        from simview.memory.photo import rank_photos
+
+        photos, q = rank_photos(
+            memory, [rgb for _, rgb in decoded], encoder, crop=crop, boxes=boxes, top_k=top_k,
+            n_instances=n_take, batch_size=batch_size, precision=precision,
+            names=[str(p) for p in paths],
+        )  # fmt: skip
+        rankings = [ph.ranking for ph in photos]
+        regions = [ph.region for ph in photos]
     per = (time.perf_counter() - t0) / max(len(paths), 1)
     seconds = [per] * len(paths)
     if verify is not None:
@@ -178,6 +204,6 @@ def answer_queries(
             ver = [replace(v, instances=v.instances[:n_instances]) for v in ver]
         rankings = ver
     return [
-        QueryAnswer(str(img), r, float(sec))
-        for img, r, sec in zip(images, rankings, seconds, strict=True)
+        QueryAnswer(str(img), r, float(sec), reg)
+        for img, r, sec, reg in zip(images, rankings, seconds, regions, strict=True)
     ]

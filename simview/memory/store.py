@@ -31,6 +31,7 @@ from simview.memory import encoding
 from simview.memory.encoding import EncoderSignature
 from simview.memory.files import (
     DTYPES,
+    Calibration,
     FORMAT_VERSION,
     InstanceRecord,
     MemoryContents,
@@ -206,6 +207,7 @@ class Memory:
         source: np.ndarray,
         source_obs_id: np.ndarray,
         instances: dict[int, InstanceRecord],
+        calibration: Calibration | None = None,
     ) -> None:
         n = len(vectors)
         if vectors.ndim != 2 or vectors.shape[1] != header.dim:
@@ -222,6 +224,8 @@ class Memory:
         self.source = source
         self.source_obs_id = source_obs_id
         self.instances = instances
+        #: The "is it in this home" calibration (``calibration.json``), None = uncalibrated.
+        self.calibration = calibration
         change = np.r_[True, instance_id[1:] != instance_id[:-1]] if n else np.zeros(0, bool)
         self.segment_starts = np.flatnonzero(change).astype(np.int64)
         self.segment_ids = instance_id[self.segment_starts].astype(np.int32)
@@ -457,6 +461,7 @@ class Memory:
                 self.source,
                 self.source_obs_id,
                 self.instances,
+                self.calibration,
             ),
             out_dir,
         )
@@ -484,6 +489,7 @@ class Memory:
             c.source,
             c.source_obs_id,
             c.instances,
+            c.calibration,
         )
 
 

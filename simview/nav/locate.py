@@ -7,6 +7,13 @@ prints and the HTTP service returns (:meth:`Found.to_json`): it composes
 
 ``margin`` is the best instance's score minus the runner-up's; an answer whose margin is below
 :data:`UNSURE_MARGIN` is ``unsure`` (two instances look about as alike to the query).
+
+``found`` and ``confidence``: whether the photographed object is in this home as far as the
+memory knows, from the memory's calibration (:mod:`simview.memory.calibrate`) applied to the
+best instance's cosine. Below the operating point ``found`` is false and the ranking still
+lists the closest instances. A memory without a calibration answers ``found`` true,
+``confidence`` None and ``calibrated`` false (as before calibration existed). ``region`` is the
+part of a whole photo that matched best (``crop="auto"`` or ``"given"``).
 """
 
 from __future__ import annotations
@@ -100,6 +107,9 @@ class Found:
         seconds: wall-clock seconds spent retrieving (and verifying) this query.
         verified: whether the ranking was re-ranked by keypoint verification.
         margin: best score minus the runner-up's (None with a single instance).
+        found: whether the object is in this home (calibrated; True when uncalibrated).
+        confidence: calibrated confidence that it is (None when the memory is uncalibrated).
+        region: (x0, y0, x1, y1) of the photo that matched best (None: embedded as given).
     """
 
     image: str
@@ -108,6 +118,14 @@ class Found:
     seconds: float
     verified: bool
     margin: float | None
+    found: bool = True
+    confidence: float | None = None
+    region: tuple[int, int, int, int] | None = None
+
+    @property
+    def calibrated(self) -> bool:
+        """Whether ``found`` and ``confidence`` come from a calibration of the memory."""
+        return self.confidence is not None
 
     @property
     def best(self) -> FoundInstance:
@@ -130,6 +148,10 @@ class Found:
             "position": None if b.position is None else list(b.position),
             "goal": None if self.goal is None else list(self.goal),
             "seconds": round(self.seconds, 6),
+            "found": self.found,
+            "confidence": None if self.confidence is None else round(self.confidence, 6),
+            "calibrated": self.calibrated,
+            "region": None if self.region is None else list(self.region),
             "ranking": [r.to_json() for r in self.ranking],
         }
         if self.verified:
@@ -197,6 +219,8 @@ def locate(
     precision: str = "auto",
     verify: VerifyConfig | None = None,
     matcher: Matcher | None = None,
+    crop: str = "full",
+    boxes: Sequence[tuple[int, int, int, int] | None] | None = None,
 ) -> list[Found]:
     """Retrieve the instance each image shows and place its navigation goal.
 
@@ -212,6 +236,8 @@ def locate(
         precision: ``"auto"``, ``"fp32"`` or ``"bf16"``.
         verify: re-rank by keypoint verification (None = global ranking only).
         matcher: the keypoint matcher for ``verify``.
+        crop: ``"full"``, ``"auto"`` or ``"given"`` (see ``answer_queries``).
+        boxes: one box or None per image for ``crop="given"``.
 
     Returns:
         One :class:`Found` per image, in order.
@@ -231,7 +257,10 @@ def locate(
         precision=precision,
         verify=verify,
         matcher=matcher,
+        crop=crop,
+        boxes=boxes,
     )
+    cal = memory.calibration
     cached: dict[int, Vec3 | None] = {}
     out = []
     for a in answers:
@@ -240,5 +269,13 @@ def locate(
         if goals is not None and iid not in cached:
             cached[iid] = goals(iid)
         margin = ranked[0].score - ranked[1].score if len(ranked) > 1 else None
-        out.append(Found(a.image, ranked[:top_k], cached.get(iid), a.seconds, a.verified, margin))
+        conf = None
+        if cal is not None:
+            top = ranked[0].cosine if ranked[0].cosine is not None else ranked[0].score
+            conf = cal.confidence(top)
+        found = conf is None or conf >= cal.operating_point  # type: ignore[union-attr]
+        out.append(
+            Found(a.image, ranked[:top_k], cached.get(iid), a.seconds, a.verified, margin,
+                  found, conf, a.region)
+        )  # fmt: skip
     return out

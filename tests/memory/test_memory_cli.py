@@ -52,8 +52,14 @@ def test_register_query_end_to_end(tiny_obs, tmp_path, fake_models, capsys):
             "position",
             "goal",
             "seconds",
+            "found",
+            "confidence",
+            "calibrated",
+            "region",
             "ranking",
         }
+        # a crop of the memory's own instance is in this home
+        assert a["found"] is True and a["calibrated"] is True and 0 <= a["confidence"] <= 1
         assert a["seconds"] > 0  # per-query latency
         assert a["image"] == str(crop)
         assert a["instance_id"] == iid  # a crop retrieves its own instance
