@@ -55,9 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     c.add_argument("--seed", type=int, default=0, help="seed of the held-out draws (0)")
     c.add_argument("--folds", type=int, default=3, help="blocks per instance, one held out (3)")
     c.add_argument("--views", type=int, default=4, help="held-out views per instance (4)")
-    c.add_argument(
-        "--operating-point", type=float, default=0.5, help="confidence of 'found' (0.5)"
-    )
+    c.add_argument("--operating-point", type=float, default=0.5, help="confidence of 'found' (0.5)")
     c.set_defaults(func=_calibrate)
 
     q = sub.add_parser(
@@ -221,7 +219,6 @@ def _query(args: argparse.Namespace) -> int:
     from simview.memory.store import Memory
     from simview.nav.goal import goal_context
     from simview.nav.locate import locate
-
     from simview.observe.regions import parse_box
 
     if args.top_k < 1:

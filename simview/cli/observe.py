@@ -7,12 +7,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from simview.cli.common import parse_size
+from simview.errors import SimViewError
 from simview.io import check_output
 
 # Stage modules are imported inside the commands so that `simview --help` stays fast.
 if TYPE_CHECKING:
     from simview.observe.crops import CropConfig
     from simview.observe.freespace import FreeSpaceConfig
+    from simview.observe.phone import PhoneConfig
     from simview.scene.types import Scene
 
 _SCENE_HELP = (
@@ -125,10 +127,36 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     q.add_argument(
         "--max-attempts", type=int, default=400, help="candidate views per instance at most (400)"
     )
+    q.add_argument(
+        "--camera",
+        choices=("render", "phone"),
+        default="render",
+        help="render: the rendered goal images (the paper's); phone: the same images as a "
+        "phone takes them (noise, blur, exposure, white balance, vignetting, JPEG; "
+        "docs/queries.md)",
+    )
+    q.add_argument(
+        "--phone-off",
+        default="",
+        metavar="EFFECT[,EFFECT]",
+        help="phone effects switched off: blur, vignette, exposure, noise, white_balance, jpeg",
+    )
     from simview.cli.data import add_iin_argument
 
     add_iin_argument(q)  # --from-iin EPISODES.json.gz and --up y|z
     q.set_defaults(func=_queries)
+
+
+def _phone_config(args: argparse.Namespace) -> PhoneConfig | None:
+    """The phone camera of ``--camera phone`` (seeded by --seed), None for rendered images."""
+    if args.camera != "phone":
+        if args.phone_off:
+            raise SimViewError("--phone-off needs --camera phone")
+        return None
+    from simview.observe.phone import PhoneConfig
+
+    off = [e.strip() for e in args.phone_off.split(",") if e.strip()]
+    return PhoneConfig(seed=args.seed).without(*off)
 
 
 def _fs_and_crops(args: argparse.Namespace) -> tuple[FreeSpaceConfig, CropConfig]:
@@ -212,17 +240,23 @@ def _queries(args: argparse.Namespace) -> int:
         free_space=fs_cfg,
         crops=crop_cfg,
     )
-    check_output(args.out, overwrite=args.overwrite, marker=QUERY_TABLE, owned=RUN_ENTRIES)
+    phone = _phone_config(args)
+    owned = RUN_ENTRIES if phone is None else (*RUN_ENTRIES, "images/*.jpg")
+    check_output(args.out, overwrite=args.overwrite, marker=QUERY_TABLE, owned=owned)
     scene, scene_dir = load_scene_spec(args.scene)
-    s = make_queries(
-        scene,
-        args.out,
-        cfg,
-        scene_dir=scene_dir,
-        obs_dir=args.obs,
-        overwrite=args.overwrite,
-        progress=not args.no_progress,
-    )
+    kw = {"scene_dir": scene_dir, "obs_dir": args.obs, "progress": not args.no_progress}
+    if phone is None:
+        s = make_queries(scene, args.out, cfg, overwrite=args.overwrite, **kw)  # type: ignore[arg-type]
+    else:
+        import tempfile
+
+        from simview.observe.phone import derive_phone_queries
+
+        parent = Path(args.out).expanduser().resolve().parent
+        parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(prefix=".rendered-", dir=parent) as tmp:
+            s = make_queries(scene, Path(tmp) / "q", cfg, **kw)  # type: ignore[arg-type]
+            derive_phone_queries(Path(tmp) / "q", args.out, phone, overwrite=args.overwrite)
     short = s["shortfall"]
     print(
         f"{s['queries']} queries for {s['instances']} instances in {s['seconds']:.1f} s; "

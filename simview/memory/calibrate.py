@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Collection
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import numpy as np
 
@@ -69,7 +69,9 @@ class CalibrationConfig:
         if self.folds < 2:
             raise SimViewError(f"calibration folds must be >= 2, got {self.folds}")
         if self.per_instance < 1:
-            raise SimViewError(f"calibration views per instance must be >= 1, got {self.per_instance}")
+            raise SimViewError(
+                f"calibration views per instance must be >= 1, got {self.per_instance}"
+            )
         if not 0 < self.operating_point < 1:
             raise SimViewError(f"operating point must be in (0, 1), got {self.operating_point}")
         if not self.ridge > 0:
@@ -241,7 +243,7 @@ def calibrate(
             "ridge": cfg.ridge,
             "excluded_instances": len(set(exclude)),
         },
-        created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        created=datetime.now(UTC).isoformat(timespec="seconds"),
     )
 
 

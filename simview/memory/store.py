@@ -31,8 +31,8 @@ from simview.memory import encoding
 from simview.memory.encoding import EncoderSignature
 from simview.memory.files import (
     DTYPES,
-    Calibration,
     FORMAT_VERSION,
+    Calibration,
     InstanceRecord,
     MemoryContents,
     MemoryHeader,
