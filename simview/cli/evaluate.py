@@ -60,6 +60,15 @@ def _add_settings(p: argparse.ArgumentParser) -> None:
         default=None,
         help="presets of the ARI table, e.g. a,b,c,d (none = no ARI)",
     )
+    g.add_argument(
+        "--query-conditions",
+        type=int,
+        default=None,
+        metavar="N",
+        help="queries per instance of the four query conditions (rendered / phone, crop / "
+        "whole photo) and the open set ('not in this home'); 0 = off (default 3; "
+        "docs/queries.md)",
+    )
     v = p.add_argument_group("keypoint verification and navigation (docs/navigation.md)")
     v.add_argument(
         "--verify",
@@ -153,6 +162,9 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     if getattr(args, "max_per_instance", None) is not None:
         mpi = args.max_per_instance
         put("finetune", "max_per_instance", None if mpi == 0 else mpi)
+    if getattr(args, "query_conditions", None) is not None:
+        put("conditions", "enabled", args.query_conditions > 0)
+        put("conditions", "per_instance", max(1, args.query_conditions))
     if getattr(args, "presets", None) is not None and not args.presets:
         put("ari", "pretrained", False)
     return o

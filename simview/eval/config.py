@@ -166,6 +166,25 @@ class NavSettings:
     figures: int = 1
 
 
+@dataclass(frozen=True)
+class ConditionSettings:
+    """Query conditions and the open set (:mod:`simview.eval.conditions`).
+
+    Attributes:
+        enabled: score the four query conditions and the open set.
+        per_instance: queries per goal instance in the conditions subset.
+        other_per_home: queries of each other home mixed into a home's open-set trials.
+        removed_share: share of the home's goal instances removed from the memory per trial.
+        seed: seed of the subset, the other homes' queries and the removed instances.
+    """
+
+    enabled: bool = True
+    per_instance: int = 3
+    other_per_home: int = 20
+    removed_share: float = 0.25
+    seed: int = 0
+
+
 #: ``results.json`` settings key → (stage record of :class:`EvalConfig`, "" = the config
 #: itself; field), in the order the format records them.
 SETTINGS_KEYS: tuple[tuple[str, str, str], ...] = (
@@ -240,6 +259,7 @@ class EvalConfig:
     ari: AriSettings = field(default_factory=AriSettings)
     verify: VerifySettings = field(default_factory=VerifySettings)
     nav: NavSettings = field(default_factory=NavSettings)
+    conditions: ConditionSettings = field(default_factory=ConditionSettings)
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one clear line (the one place settings are checked)."""
@@ -282,6 +302,10 @@ class EvalConfig:
         if self.verify.features not in ("aliked", "disk"):
             raise SimViewError(
                 f"keypoint features must be aliked or disk, got {self.verify.features!r}"
+            )
+        if self.conditions.per_instance < 1 or not 0 < self.conditions.removed_share < 1:
+            raise SimViewError(
+                "query conditions need >= 1 query per instance and a removed share in (0, 1)"
             )
         if self.nav.figures < 0:
             raise SimViewError(f"nav-figures must be >= 0, got {self.nav.figures}")

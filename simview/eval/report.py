@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from simview.eval.report_conditions import condition_tables
 from simview.io import atomic_write
 
 __all__ = [
@@ -327,6 +328,7 @@ def tables(results: dict[str, Any]) -> list[Table]:
     tn = navigation_table(results)
     if tn is not None:
         out.append(tn)
+    out.extend(Table(*t) for t in condition_tables(results))
     return out
 
 

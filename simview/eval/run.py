@@ -29,6 +29,7 @@ import numpy as np
 from simview.errors import SimViewError
 from simview.eval import stages
 from simview.eval.cache import file_fingerprint, safe_name
+from simview.eval.conditions import evaluate_conditions
 from simview.eval.config import KEYPOINT_LABEL, EvalConfig
 from simview.eval.homes import HomeSource, check_out_dir, resolve_homes
 from simview.eval.plan import (
@@ -125,12 +126,18 @@ def evaluate(
             s, f = _evaluate_home(home, cache, cfg, run_plans, v_plans, n_plans, out, first=i == 0)
             scores.append(s)
             figures.update(f)
+        # Query conditions and the open set need every home's pool (other homes' objects).
+        conditions = (
+            evaluate_conditions(sources, cache, cfg, run_plans) if cfg.conditions.enabled else None
+        )
     finally:
         _write_timings(out, cache.timings, cfg)
     per_stage = cache.timings.per_stage()
     results = build_results(
         cfg, sources, plans, v_plans, n_plans, scores, figures, per_stage, extra_settings
     ).to_json()
+    if conditions is not None:
+        results["query_conditions"] = conditions
     credits = _credits(sources)
     if credits:
         results["credits"] = credits
