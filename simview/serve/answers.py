@@ -43,8 +43,14 @@ def query_home(
     limits: Limits,
     verify: VerifyConfig | None = None,
     matcher: Matcher | None = None,
+    crop: str = "auto",
+    box: tuple[int, int, int, int] | None = None,
 ) -> dict[str, Any]:
     """Answer one uploaded image from a home's current memory.
+
+    ``crop`` and ``box`` as ``simview query --crop/--box`` (default auto: the whole photo and
+    its candidate regions). The answer carries ``found``, ``confidence``, ``calibrated`` and
+    ``region`` (:class:`simview.nav.locate.Found`).
 
     The bytes are checked by :func:`simview.images.open_rgb` (formats, pixel limit) before
     anything else; the answer is computed by :func:`simview.nav.locate.locate`, as
@@ -71,6 +77,8 @@ def query_home(
             encoder=home.encoder,
             verify=verify,
             matcher=matcher,
+            crop=crop,
+            boxes=None if box is None else [box],
         )[0]
     return answer_json(home.name, found)
 

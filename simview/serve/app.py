@@ -87,12 +87,13 @@ def create_app(homes: Homes, *, token: str, limits: Limits | None = None) -> Fas
     @app.post("/v1/homes/{home}/query")
     async def query(home: str, request: Request) -> dict[str, Any]:
         h = home_of(home)
-        image, top_k, verify = await _query_input(request)
+        image, top_k, verify, crop, box = await _query_input(request)
         matcher = verifier.matcher() if verify else None
         config = verifier.config() if verify else None
         return await run_in_threadpool(
-            answers.query_home, h, image, top_k=top_k, limits=lim, verify=config, matcher=matcher
-        )
+            answers.query_home, h, image, top_k=top_k, limits=lim, verify=config,
+            matcher=matcher, crop=crop, box=box,
+        )  # fmt: skip
 
     @app.get("/v1/homes/{home}/instances")
     def instances(home: str) -> dict[str, Any]:
@@ -145,8 +146,10 @@ def _int_id(text: str, what: str) -> int:
     return int(text)
 
 
-async def _query_input(request: Request) -> tuple[bytes, int, bool]:
-    """(image bytes, top_k, verify) of a multipart or JSON query."""
+async def _query_input(
+    request: Request,
+) -> tuple[bytes, int, bool, str, tuple[int, int, int, int] | None]:
+    """(image bytes, top_k, verify, crop, box) of a multipart or JSON query."""
     kind = request.headers.get("content-type", "")
     if kind.startswith("application/json"):
         try:
@@ -159,7 +162,8 @@ async def _query_input(request: Request) -> tuple[bytes, int, bool]:
             image = base64.b64decode(body["image_base64"], validate=True)
         except (binascii.Error, ValueError):
             raise ApiError(400, "image_base64 is not valid base64") from None
-        return image, _top_k(body.get("top_k", 5)), _flag(body.get("verify", False))
+        crop, box = _crop(body.get("crop"), body.get("box"))
+        return image, _top_k(body.get("top_k", 5)), _flag(body.get("verify", False)), crop, box
     if kind.startswith("multipart/form-data"):
         try:
             form = await request.form()
@@ -170,10 +174,28 @@ async def _query_input(request: Request) -> tuple[bytes, int, bool]:
             raise ApiError(400, "the multipart body needs a file field named 'image'")
         image = await upload.read()
         q = request.query_params
-        return image, _top_k(q.get("top_k", 5)), _flag(q.get("verify", False))
+        crop, box = _crop(q.get("crop"), q.get("box"))
+        return image, _top_k(q.get("top_k", 5)), _flag(q.get("verify", False)), crop, box
     raise ApiError(
         415, "send the image as multipart/form-data (field 'image') or as JSON with image_base64"
     )
+
+
+def _crop(crop: object, box: object) -> tuple[str, tuple[int, int, int, int] | None]:
+    """``crop`` (auto | full | given; default auto, given with a box) and ``box`` "x0,y0,x1,y1"."""
+    b = None
+    if box is not None:
+        text = ",".join(str(v) for v in box) if isinstance(box, list) else str(box)
+        if not re.fullmatch(r"\s*-?\d{1,6}(\s*,\s*-?\d{1,6}){3}\s*", text):
+            raise ApiError(400, f"box must be x0,y0,x1,y1 in pixels, got {text[:40]!r}")
+        x0, y0, x1, y1 = (int(v) for v in text.split(","))
+        b = (x0, y0, x1, y1)
+    mode = str(crop) if crop is not None else ("given" if b is not None else "auto")
+    if mode not in ("auto", "full", "given"):
+        raise ApiError(400, f"crop must be auto, full or given, got {mode[:40]!r}")
+    if (mode == "given") != (b is not None):
+        raise ApiError(400, "a box goes with crop=given, and crop=given needs a box")
+    return mode, b
 
 
 def _top_k(value: object) -> int:

@@ -183,11 +183,19 @@
     };
 
     summary.textContent = "";
+    const absent = answer.found === false;
     summary.append(
-      answer.unsure ? "Best guess: " : "It is the ",
+      absent
+        ? "Not in this home as far as I know — closest: "
+        : answer.unsure ? "Best guess: " : "It is the ",
       el("strong", { id: "answer-name", text: instanceName(best) }),
-      `, score ${fmt(answer.score, 3)}.`,
+      `, score ${fmt(answer.score, 3)}`,
+      answer.calibrated
+        ? el("span", { id: "confidence", text: `, confidence ${fmt(answer.confidence, 2)}` })
+        : el("span", { id: "confidence", text: " (confidence uncalibrated)" }),
+      ".",
     );
+    summary.dataset.found = absent ? "false" : "true";
     if (answer.position) summary.append(` It is at ${where(answer.position)}.`);
     if (answer.goal) summary.append(` Navigation goal: ${where(answer.goal)}.`);
 
