@@ -20,7 +20,7 @@ def _pattern(a, b, size=150):
 
 @pytest.fixture
 def scene():
-    """A 480 x 480 grey photo with a red/blue object off-centre (top left); three objects' memory."""
+    """A 480 x 480 grey photo, a red/blue object off-centre (top left); three objects' memory."""
     photo = np.full((480, 480, 3), 128, np.uint8)
     obj = _pattern((200, 40, 40), (40, 60, 210))
     box = (55, 60, 205, 210)

@@ -118,6 +118,11 @@ def test_query_equals_simview_query_json(server, tiny_home):
                 got["ranking"][0]["score"] - got["ranking"][1]["score"], abs=2e-6
             )
             assert got["unsure"] is False and got["map_url"].endswith(f"highlight={iid}")
+            # the same "is it in this home" answer and winning region as the CLI
+            for key in ("found", "calibrated", "region"):
+                assert got[key] == want[key], key
+            assert got["found"] is True and got["calibrated"] is True
+            assert got["confidence"] == pytest.approx(want["confidence"], abs=1e-4)
             j = c.post(
                 "/v1/homes/home-a/query",
                 json={"image_base64": base64.b64encode(path.read_bytes()).decode(), "top_k": 3},

@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
+import numpy as np
 import page_helpers
 import pytest
 from page_helpers import TinyHome, browser, build_home, chromium_or_skip, serve
@@ -270,3 +271,26 @@ def test_missing_chromium_skips_with_the_reason_but_fails_under_ci(monkeypatch, 
     monkeypatch.setenv("CI", "true")
     with pytest.raises(pytest.fail.Exception, match="CI must run the browser test"):
         chromium_or_skip()
+
+
+@slow
+def test_an_object_not_in_this_home_is_said_so_with_the_closest(site, driver, tmp_path):
+    url, home = site
+    # a photo of something this home does not hold: magenta and cyan stripes
+    stripes = np.zeros((240, 320, 3), np.uint8)
+    stripes[:, ::2] = (230, 30, 220)
+    stripes[:, 1::2] = (20, 220, 230)
+    path = tmp_path / "elsewhere.jpg"
+    Image.fromarray(stripes).save(path, quality=90)
+    open_page(driver, url)
+    upload(driver, path)
+    summary = driver.find_element(By.ID, "summary")
+    assert summary.text.startswith("Not in this home as far as I know — closest: ")
+    assert summary.get_attribute("data-found") == "false"
+    assert "confidence" in driver.find_element(By.ID, "confidence").text
+    assert len(shown_instances(driver)) == 3  # the closest candidates are still listed
+    # a photo of one of its own objects is found, with its confidence
+    table = next(iid for iid, (cat, _) in home.crops.items() if cat == "table")
+    upload(driver, home.crops[table][1])
+    assert driver.find_element(By.ID, "summary").get_attribute("data-found") == "true"
+    assert driver.find_element(By.ID, "answer-name").text == f"table (instance {table})"
