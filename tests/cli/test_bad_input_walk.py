@@ -41,6 +41,7 @@ CASES: dict[str, list[str]] = {
     "weights list": ["weights", "list"],  # bad input: $SIMVIEW_WEIGHTS
     "register": ["register", "{bad}", "--out", "{out}"],
     "query": ["query", "{bad}", "{bad}"],
+    "calibrate": ["calibrate", "{bad}"],
     "finetune": ["finetune", "{bad}", "--out", "{out}"],
     "evaluate": ["evaluate", "--homes", "{bad}", "--out", "{out}"],
     "demo": ["demo", "--out", "{file}"],

@@ -100,3 +100,22 @@ def test_missing_scene_is_one_line(tmp_path, capsys):
     rc = main(["explore", str(tmp_path / "nope"), "--out", str(tmp_path / "o"), *SMALL])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "does not exist" in err[0]
+
+
+def test_queries_with_the_phone_camera(scene_dir, tmp_path, capsys):
+    argv = ["queries", str(scene_dir), "--per-instance", "1", "--max-attempts", "40",
+            "--size", "96", "--spacing", "0.6", *COMMON]  # fmt: skip
+    assert main([*argv, "--out", str(tmp_path / "r")]) == 0
+    assert main([*argv, "--out", str(tmp_path / "p"), "--camera", "phone"]) == 0
+    rendered, phone = read_table(tmp_path / "r"), read_table(tmp_path / "p")
+    # the same views (seeded), photographed: JPEG images, the boxes and poses kept
+    for col in ("instance_id", "x0", "y0", "x1", "y1", "pos_x", "qw"):
+        assert rendered.column(col).to_pylist() == phone.column(col).to_pylist()
+    assert all(p.endswith(".jpg") for p in phone.column("image").to_pylist())
+    s = json.loads((tmp_path / "p" / "summary.json").read_text())
+    assert s["camera"]["model"] == "phone" and s["camera"]["jpeg"] is True
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".rendered-")]  # cleaned up
+    capsys.readouterr()
+    assert main([*argv, "--out", str(tmp_path / "x"), "--phone-off", "lens-flare",
+                 "--camera", "phone"]) == 2  # fmt: skip
+    assert "unknown phone effect" in capsys.readouterr().err
