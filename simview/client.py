@@ -67,6 +67,10 @@ class Answer:
         margin: best score minus the runner-up's (None with one instance).
         unsure: the runner-up scored about as high.
         map_url: URL path of the map with this instance highlighted.
+        found: whether the object is in this home as far as the memory knows (calibrated;
+            True from an uncalibrated memory or an older service).
+        confidence: the calibrated confidence that it is (None: uncalibrated).
+        region: (x0, y0, x1, y1) of the photo that matched best (None: as given).
     """
 
     home: str
@@ -80,6 +84,9 @@ class Answer:
     margin: float | None
     unsure: bool
     map_url: str
+    found: bool = True
+    confidence: float | None = None
+    region: tuple[int, int, int, int] | None = None
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Answer:
@@ -108,6 +115,9 @@ class Answer:
                 None if d.get("margin") is None else float(d["margin"]),
                 bool(d.get("unsure", False)),
                 str(d.get("map_url", "")),
+                bool(d.get("found", True)),
+                None if d.get("confidence") is None else float(d["confidence"]),
+                None if d.get("region") is None else tuple(int(v) for v in d["region"][:4]),  # type: ignore[arg-type]
             )
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise SimViewError(f"the service's answer is malformed ({e!r})") from None

@@ -20,6 +20,8 @@ def test_client_calls_every_endpoint(server, tiny_home, tmp_path):
         a = c.query(crop, home="home-a", top_k=2)
         assert isinstance(a, Answer) and a.instance_id == iid and len(a.ranking) == 2
         assert a.goal is not None and a.position is not None and not a.unsure
+        assert a.found and a.confidence is not None and 0.5 <= a.confidence <= 1
+        assert a.region is not None and len(a.region) == 4
         assert c.query(crop.read_bytes(), home="home-a").instance_id == iid
         assert any(i["instance_id"] == iid for i in c.instances("home-a"))
         assert c.instance("home-a", iid)["crops"]
