@@ -65,6 +65,8 @@ __all__ = ["CONDITIONS", "OPEN_CONDITIONS", "evaluate_conditions"]
 
 #: The query conditions, in table order.
 CONDITIONS = ("rendered-crop", "rendered-whole", "phone-crop", "phone-whole")
+#: Query images whose regions are embedded together.
+_CHUNK = 16
 #: Conditions the open set is measured on (the paper's and the realistic one).
 OPEN_CONDITIONS = ("rendered-crop", "phone-whole")
 
@@ -107,19 +109,24 @@ def _paths(query_dir: Path, rows: np.ndarray, column: str) -> list[Path]:
 
 
 def _features(encoder: Any, paths: Sequence[Path], whole: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Region features of images (whole: the candidate regions; else the image) and counts."""
-    cuts: list[np.ndarray] = []
-    counts = []
-    for p in paths:
-        rgb = open_rgb(p, what="query image")
-        regs = (
-            photo_regions(rgb, "auto", cfg=RegionConfig())
-            if whole
-            else [(0, 0, rgb.shape[1], rgb.shape[0])]
-        )
-        cuts.extend(cut_regions(rgb, regs))
-        counts.append(len(regs))
-    return encoding.embed(encoder, cuts), np.asarray(counts, np.int64)
+    """Region features of images (whole: the candidate regions; else the image) and counts.
+
+    Embedded :data:`_CHUNK` images at a time, so only their regions' pixels are held at once.
+    """
+    feats: list[np.ndarray] = []
+    counts: list[int] = []
+    for c0 in range(0, len(paths), _CHUNK):
+        cuts: list[np.ndarray] = []
+        for p in paths[c0 : c0 + _CHUNK]:
+            rgb = open_rgb(p, what="query image")
+            h, w = rgb.shape[:2]
+            regs = photo_regions(rgb, "auto", cfg=RegionConfig()) if whole else [(0, 0, w, h)]
+            cuts.extend(cut_regions(rgb, regs))
+            counts.append(len(regs))
+        feats.append(encoding.embed(encoder, cuts))
+    if not feats:
+        return np.zeros((0, int(encoder.dim)), np.float32), np.zeros(0, np.int64)
+    return np.concatenate(feats), np.asarray(counts, np.int64)
 
 
 def _best_region(memory: Memory, feats: np.ndarray, counts: np.ndarray) -> np.ndarray:
