@@ -1,0 +1,52 @@
+"""Two tiny homes end to end: the four query conditions and the open set in the report."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from conftest import make_tiny_home
+from eval_helpers import TINY
+
+from simview.eval.config import EvalConfig
+from simview.eval.run import evaluate
+
+
+@pytest.mark.slow
+def test_two_homes_report_conditions_and_open_set(tmp_path, monkeypatch):
+    from simview.scene.hm3d_io import write_scene
+
+    monkeypatch.setenv("SIMVIEW_WEIGHTS", str(tmp_path / "no-weights"))
+    a = write_scene(make_tiny_home(), tmp_path / "homes" / "home-a")
+    # the same room under another name: the code path of the open set, not its numbers
+    b = write_scene(
+        dataclasses.replace(make_tiny_home(), name="home-b"), tmp_path / "homes" / "home-b"
+    )
+    tiny = {
+        **TINY,
+        "encoders": ("effnet-lite0",),
+        "ari": dict(n_init=2, presets=(), pretrained=False),
+    }
+    cfg = EvalConfig().replace(**tiny, conditions=dict(per_instance=2, other_per_home=3))
+    out = tmp_path / "report"
+    res = evaluate([a, b], out, cfg).results
+    qc = res["query_conditions"]
+    assert [m["key"] for m in qc["methods"]] == [
+        m["key"] for m in res["methods"] if m["status"] == "ok"
+    ]
+    for m in qc["methods"]:
+        assert set(m["homes"]) == {"home-a", "home-b"}
+        for cond in qc["conditions"]:
+            assert 0.0 <= m["average"][cond]["map"] <= 1.0
+        for cond in ("rendered-crop", "phone-whole"):
+            s = m["open_set"][cond]
+            assert 0.0 <= s["auroc"]["mean"] <= 1.0 and s["negatives"] > 0
+    # the phone pool is derived from the rendered one: same rows, JPEG images
+    work = out / "work" / "home-a"
+    assert sorted(p.suffix for p in (work / "queries-phone" / "images").iterdir()) == [
+        ".jpg"
+    ] * len(list((work / "queries" / "images").iterdir()))
+    md = (out / "tables.md").read_text()
+    assert "Query conditions — mAP, average over homes" in md and "Not in this home" in md
+    assert json.loads((out / "results.json").read_text())["query_conditions"] == qc
+    assert np.isfinite(qc["methods"][0]["average"]["phone-whole"]["map"])
