@@ -1,11 +1,10 @@
 """Two tiny homes end to end: the four query conditions and the open set in the report."""
 
-import dataclasses
 import json
+import shutil
 
 import numpy as np
 import pytest
-from conftest import make_tiny_home
 from eval_helpers import TINY
 
 from simview.eval.config import EvalConfig
