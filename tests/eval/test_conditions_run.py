@@ -12,15 +12,11 @@ from simview.eval.run import evaluate
 
 
 @pytest.mark.slow
-def test_two_homes_report_conditions_and_open_set(tmp_path, monkeypatch):
-    from simview.scene.hm3d_io import write_scene
-
+def test_two_homes_report_conditions_and_open_set(tmp_path, monkeypatch, tiny_scene_dir):
     monkeypatch.setenv("SIMVIEW_WEIGHTS", str(tmp_path / "no-weights"))
-    a = write_scene(make_tiny_home(), tmp_path / "homes" / "home-a")
-    # the same room under another name: the code path of the open set, not its numbers
-    b = write_scene(
-        dataclasses.replace(make_tiny_home(), name="home-b"), tmp_path / "homes" / "home-b"
-    )
+    # the same room under two names: the code path of the open set, not its numbers
+    a = shutil.copytree(tiny_scene_dir, tmp_path / "homes" / "home-a")
+    b = shutil.copytree(tiny_scene_dir, tmp_path / "homes" / "home-b")
     tiny = {
         **TINY,
         "encoders": ("effnet-lite0",),
