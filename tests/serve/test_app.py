@@ -172,6 +172,14 @@ def test_bad_requests_name_the_problem(server, tiny_home):
             (c.post("/v1/homes/home-a/query", content=b"x"), 415, "multipart"),
             (c.post("/v1/homes/home-a/query", json={"image_base64": "@@"}), 400, "base64"),
             (c.post("/v1/homes/home-a/query", json={"top_k": 3}), 400, "image_base64"),
+            (c.post("/v1/homes/home-a/query?crop=middle", files={"image": crop}), 400, "crop"),
+            (c.post("/v1/homes/home-a/query?box=1,2", files={"image": crop}), 400, "x0,y0,x1,y1"),
+            (c.post("/v1/homes/home-a/query?crop=given", files={"image": crop}), 400, "box"),
+            (
+                c.post("/v1/homes/home-a/query?box=9000,0,9010,10", files={"image": crop}),
+                400,
+                "outside",
+            ),
             (c.post("/v1/homes/home-a/observations", content=b"x"), 401, "token"),
             (
                 c.post(
