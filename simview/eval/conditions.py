@@ -239,6 +239,13 @@ def _open_trial(
     }
 
 
+def _nanmean(values: Sequence[float]) -> float:
+    """Mean of the finite values; NaN when there are none (no warning)."""
+    a = np.asarray(values, float)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if len(a) else float("nan")
+
+
 def _mean_std(values: Sequence[float]) -> dict[str, float]:
     a = np.asarray(values, float)
     a = a[np.isfinite(a)]
@@ -311,9 +318,7 @@ def evaluate_conditions(
                 continue
             stats: dict[str, Any] = {}
             for m in ("auroc", "precision", "recall", "found_right", "threshold"):
-                per_trial = [
-                    float(np.nanmean([hr[t][m] for hr in by_home])) for t in range(cfg.trials)
-                ]
+                per_trial = [_nanmean([hr[t][m] for hr in by_home]) for t in range(cfg.trials)]
                 stats[m] = _mean_std(per_trial)
             stats["positives"] = float(np.mean([[r["positives"] for r in hr] for hr in by_home]))
             stats["negatives"] = float(np.mean([[r["negatives"] for r in hr] for hr in by_home]))
