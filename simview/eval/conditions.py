@@ -10,8 +10,8 @@ goal instance (:class:`~simview.eval.config.ConditionSettings`), under four cond
   :mod:`simview.observe.regions`, each instance scored by its best region
   (:mod:`simview.memory.photo`);
 - ``phone-crop`` / ``phone-whole``: the same, on the phone camera's photo of the same goal
-  image (:mod:`simview.observe.phone`, derived once per home into ``work/<home>/queries-phone``,
-  seed = the query seed).
+  image (:mod:`simview.observe.phone`, the subset's rows derived once per home into
+  ``work/<home>/queries-phone``, seed = the query seed: the photos the whole pool would get).
 
 mAP and top-1 as in the main table (SimView §IV-C), on the subset.
 
@@ -79,33 +79,33 @@ class _HomeData:
     phone_dir: Path
 
 
-def phone_pool(home: HomeSource, cache: StageCache, query_dir: Path, seed: int) -> Path:
-    """``work/<home>/queries-phone``: the phone camera's photos of the home's rendered pool."""
+def phone_pool(
+    home: HomeSource, cache: StageCache, query_dir: Path, seed: int, rows: np.ndarray
+) -> Path:
+    """``work/<home>/queries-phone``: the phone camera's photos of the pool rows used here."""
     work = cache.home_dir(home)
     out = work / "queries-phone"
     cfg = PhoneConfig(seed=seed)
 
     def run() -> None:
-        derive_phone_queries(query_dir, out, cfg, overwrite=True)
+        derive_phone_queries(query_dir, out, cfg, overwrite=True, rows=rows.tolist())
 
     key = {
         "queries": file_fingerprint([query_dir / "queries.parquet"]),
         "phone": dataclasses.asdict(cfg),
+        "rows": rows.tolist(),
     }
-    cache.run(
-        home,
-        "queries-phone",
-        key,
-        work / "queries-phone.stamp.json",
-        [out / "queries.parquet"],
-        run,
-    )
+    stamp = work / "queries-phone.stamp.json"
+    cache.run(home, "queries-phone", key, stamp, [out / "queries.parquet"], run)
     return out
 
 
-def _paths(query_dir: Path, rows: np.ndarray, column: str) -> list[Path]:
-    files = read_queries(query_dir, columns=("instance_id", "crop", "image")).files(column)
-    return [files[int(r)] for r in rows]
+def _paths(query_dir: Path, query_ids: np.ndarray, column: str) -> list[Path]:
+    """The ``column`` files of the queries ``query_ids`` of a query directory."""
+    t = read_queries(query_dir, columns=("instance_id", "crop", "image"), optional=("query_id",))
+    qid = t.values("query_id") if "query_id" in t.column_names else list(range(len(t)))
+    by_id = dict(zip((int(q) for q in qid), t.files(column), strict=True))  # type: ignore[call-overload]
+    return [by_id[int(q)] for q in query_ids]
 
 
 def _features(encoder: Any, paths: Sequence[Path], whole: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -161,16 +161,16 @@ def _matrices(
         for cond in CONDITIONS[1:]:
             src = d.pool.query_dir if cond.startswith("rendered") else d.phone_dir
             col = "image" if cond.endswith("whole") else "crop"
+            qids = d.pool.query_id[d.rows]
             mats[f"in:{cond}"] = _best_region(
-                memory, *_features(enc, _paths(src, d.rows, col), col == "image")
+                memory, *_features(enc, _paths(src, qids, col), col == "image")
             )
         for cond in OPEN_CONDITIONS:
             paths: list[Path] = []
             for o in others:
                 src = o.pool.query_dir if cond.startswith("rendered") else o.phone_dir
                 col = "image" if cond.endswith("whole") else "crop"
-                pick = _other_rows(o, cfg)
-                paths += _paths(src, pick, col)
+                paths += _paths(src, o.pool.query_id[_other_rows(o, cfg)], col)
             whole = cond.endswith("whole")
             mats[f"out:{cond}"] = _best_region(memory, *_features(enc, paths, whole))
         work.mkdir(parents=True, exist_ok=True)
@@ -272,7 +272,7 @@ def evaluate_conditions(
         qdir = stages.queries(h, cache, cfg.queries, obs_dir)
         pool = read_pool(qdir)
         rows = sample_queries(pool.instance_id, c.per_instance, c.seed)
-        data.append(_HomeData(h, pool, rows, phone_pool(h, cache, qdir, cfg.queries.seed)))
+        data.append(_HomeData(h, pool, rows, phone_pool(h, cache, qdir, cfg.queries.seed, rows)))
     methods = []
     for p in run_plans:
         name = f"{p.key}-s{cfg.finetune.seed}" if p.kind == "simview" else p.key

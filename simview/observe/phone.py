@@ -31,6 +31,7 @@ import json
 import logging
 import shutil
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -230,6 +231,7 @@ def derive_phone_queries(
     cfg: PhoneConfig | None = None,
     *,
     overwrite: bool = False,
+    rows: Sequence[int] | None = None,
 ) -> dict[str, object]:
     """A phone query directory from a rendered one (see the module docstring).
 
@@ -238,6 +240,8 @@ def derive_phone_queries(
         out_dir: the phone query directory (empty unless ``overwrite``).
         cfg: the camera.
         overwrite: clear a previous run's outputs.
+        rows: photograph and keep only these rows of the table, in this order (each photo is
+            the one the whole pool would get: the seeds do not depend on the selection).
 
     Returns:
         The ``summary.json`` document (the rendered one's, plus ``camera``).
@@ -264,11 +268,18 @@ def derive_phone_queries(
     (out / "crops").mkdir(exist_ok=True)
     iids = qt.array("instance_id", np.int64)
     boxes = np.stack([qt.array(c, np.int64) for c in ("x0", "y0", "x1", "y1")], axis=1)
-    images, crops = [], []
     counter: dict[int, int] = {}
-    for row, (img_path, iid) in enumerate(zip(qt.files("image"), iids.tolist(), strict=True)):
-        k = counter.get(iid, 0)
-        counter[iid] = k + 1
+    ks = []
+    for iid in iids.tolist():
+        ks.append(counter.get(iid, 0))
+        counter[iid] = ks[-1] + 1
+    sel = list(range(qt.num_rows)) if rows is None else [int(r) for r in rows]
+    if any(not 0 <= r < qt.num_rows for r in sel):
+        raise SimViewError(f"{qt.path}: rows outside its {qt.num_rows} queries")
+    files = qt.files("image")
+    images, crops = [], []
+    for row in sel:
+        img_path, iid, k = files[row], int(iids[row]), ks[row]
         stem = Path(img_path).stem
         rgb = open_rgb(img_path, what="goal image", exif_transpose=False)
         data = phone_jpeg(rgb, cfg, phone_seed(cfg, iid, k))
@@ -285,7 +296,7 @@ def derive_phone_queries(
         images.append(rel_img)
         crops.append(rel_crop)
     _copy_side_files(src, out)
-    table = qt.table
+    table = qt.table if rows is None else qt.table.take(pa.array(sel, pa.int64()))
     for name, vals in (("image", images), ("crop", crops)):
         table = table.set_column(
             table.schema.get_field_index(name), name, pa.array(vals, pa.string())

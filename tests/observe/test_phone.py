@@ -110,3 +110,40 @@ def test_derive_phone_queries_writes_jpegs_and_crops_with_the_same_boxes(tmp_pat
         derive_phone_queries(src, out, PhoneConfig(seed=4))
     derive_phone_queries(src, out, PhoneConfig(seed=4), overwrite=True)
     assert imgs[0].read_bytes() == first
+
+
+def test_a_subset_of_rows_gets_the_photos_the_whole_pool_would(tmp_path):
+    src = tmp_path / "q"
+    w = ObservationWriter(src, queries=True)
+    for k in range(3):
+        img = _image(k)
+        im = w.write_crop(f"3_{k:03d}", img, folder="images")
+        c = w.write_crop(f"3_{k:03d}", img[10:50, 20:60])
+        w.add(
+            ObservationRecord(
+                instance_id=3,
+                category="chair",
+                frame_id=k,
+                point_id=-1,
+                position=(0.0, 1.0, 0.0),
+                rotation=(0.0, 0.0, 0.0, 1.0),
+                hfov=90.0,
+                width=96,
+                height=96,
+                bbox=(20, 10, 60, 50),
+                mask_area=900,
+                truncated=False,
+                crop=c,
+                visibility=1.0,
+                image=im,
+            )
+        )
+    w.finish(instances={"scene": "s", "scene_dir": None, "instances": []}, summary={})
+    derive_phone_queries(src, tmp_path / "all", PhoneConfig())
+    derive_phone_queries(src, tmp_path / "two", PhoneConfig(), rows=[2, 0])
+    t = read_queries(tmp_path / "two")
+    assert t.values("query_id") == [2, 0]
+    for p in t.files("image"):
+        assert p.read_bytes() == (tmp_path / "all" / "images" / p.name).read_bytes()
+    with pytest.raises(SimViewError, match="rows outside"):
+        derive_phone_queries(src, tmp_path / "bad", PhoneConfig(), rows=[5])
