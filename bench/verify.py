@@ -1,22 +1,27 @@
-"""Verification benchmark: query latency and mAP with and without keypoint verification.
+"""Verification benchmark: mAP without / with selective, calibrated verification, per home.
 
 Usage:
-    python bench/verify.py --memory MEM_DIR --queries QUERY_DIR [--per-instance K] [--limit N]
-        [--keypoints-queries K] [--json OUT.json]
+    python bench/verify.py --work WORK_DIR --scratch DIR [--homes home-0,home-1]
+        [--memories effnet-lite0,...] [--per-instance K] [--view-mode diverse|cosine]
+        [--geometry auto|fundamental|homography] [--size PX] [--views V] [--top N]
+        [--batched] [--verify-all] [--max-probes P] [--json OUT.json]
 
-Same run, same queries (the query directory's crops, as the evaluation embeds them):
+``WORK_DIR`` is a ``simview demo`` / ``evaluate`` work directory (``home-*/memory/<name>/``,
+``home-*/qfeat/<name>.npy`` and ``home-*/queries/queries.parquet``). Each memory is copied to
+``--scratch`` (the copy gets the verification files; its crop paths still point at the
+originals, read only), then:
 
-- ``embedding``: embed with the memory's encoder + max-cosine retrieval (latency per query =
-  embedding + retrieval time / queries);
-- ``embedding+verify``: the same ranking re-ranked by ALIKED + LightGlue + RANSAC on the top 5
-  instances × 3 crops (latency adds the per-query verification time, features cached within the
-  run, so a query's first sight of a crop pays its extraction);
-- ``inliers-first``: the same inlier counts, ranked inliers-first (no extra matching);
-- ``keypoints`` (with ``--keypoints-queries K > 0``): the matching-only baseline on the first K
-  queries (one per instance, in instance order), 3 views of every instance.
+1. ``prepare``: :func:`simview.memory.verification.prepare_verification` — diverse views,
+   their keypoints, probes from held-out memory views, calibration (timed) — saved and reloaded
+   (:func:`~simview.memory.verification.load_verifier`: queries use the stored keypoints);
+2. the query crops (the pool's, embedded once by the stage cache: ``qfeat``) are ranked by max
+   cosine (``global``), then answered by :class:`~simview.verify.selective.SelectiveVerifier`
+   (``selective``); with ``--verify-all`` also with every query verified (threshold 1).
 
-mAP is the paper's (top-1 per query, averaged per instance, then over instances;
-``simview.eval.metrics.mean_average_precision``).
+Latency of a verified query = its verification wall-clock (query keypoints + pairs + RANSAC; the
+stored views' keypoints are cached). mAP is the paper's
+(:func:`simview.eval.metrics.mean_average_precision`, top-1). Only the crop condition is
+measured here (whole photos / phone-camera queries are not in the demo's stage cache).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import shutil
 import sys
 import time
 from dataclasses import asdict, replace
@@ -32,119 +38,161 @@ from pathlib import Path
 import numpy as np
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark; prints a table and optionally writes JSON."""
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--memory", type=Path, required=True)
-    ap.add_argument("--queries", type=Path, required=True)
-    ap.add_argument("--limit", type=int, default=None, help="first N queries only")
-    ap.add_argument("--per-instance", type=int, default=None, help="first K queries per instance")
-    ap.add_argument("--keypoints-queries", type=int, default=0)
-    ap.add_argument("--features", default="aliked", choices=("aliked", "disk"))
-    ap.add_argument("--json", type=Path, default=None)
-    args = ap.parse_args(argv)
+def _queries(home: Path, per_instance: int | None) -> tuple[list[str], np.ndarray, np.ndarray]:
+    from simview.observe.table import read_queries
 
-    import pyarrow.parquet as pq
-
-    from simview.eval.metrics import mean_average_precision
-    from simview.memory import encoding
-    from simview.memory.query import memory_encoder
-    from simview.memory.retrieve import retrieve
-    from simview.memory.store import Memory
-    from simview.verify.keypoints import KeypointConfig, KeypointMatcher
-    from simview.verify.rerank import (
-        VerifyConfig,
-        keypoint_rankings,
-        ranked_ids,
-        rerank,
-        verify_rankings,
-    )
-
-    mem = Memory.load(args.memory)
-    tab = pq.read_table(args.queries / "queries.parquet").to_pydict()
-    crops = [str((args.queries / c).resolve()) for c in tab["crop"]]
-    true = np.asarray(tab["instance_id"], np.int64)
-    if args.per_instance:
+    t = read_queries(home / "queries", columns=("instance_id", "crop"))
+    crops = [str(p.resolve()) for p in t.files("crop")]
+    true = t.array("instance_id", np.int64)
+    rows = np.arange(len(true))
+    if per_instance:
         seen: dict[int, int] = {}
         keep = []
-        for i, t in enumerate(true.tolist()):
-            seen[t] = seen.get(t, 0) + 1
-            if seen[t] <= args.per_instance:
+        for i, k in enumerate(true.tolist()):
+            seen[k] = seen.get(k, 0) + 1
+            if seen[k] <= per_instance:
                 keep.append(i)
-        crops, true = [crops[i] for i in keep], true[keep]
-    if args.limit:
-        crops, true = crops[: args.limit], true[: args.limit]
-    n = len(crops)
-    enc = memory_encoder(mem)
-    encoding.embed(enc, crops[:2])  # warm-up
+        rows = np.asarray(keep, np.int64)
+    return crops, true, rows
+
+
+def run_memory(home: Path, name: str, args: argparse.Namespace) -> dict:
+    """Prepare one memory and answer its home's query crops globally and selectively."""
+    from simview.eval.metrics import mean_average_precision
+    from simview.memory.retrieve import retrieve
+    from simview.memory.store import Memory
+    from simview.memory.verification import (
+        PrepareConfig,
+        load_verifier,
+        prepare_verification,
+        save_verification,
+    )
+
+    src = home / "memory" / name
+    dst = args.scratch / home.name / name
+    if dst.exists():
+        shutil.rmtree(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copytree(src, dst)
+    mem = Memory.load(dst)
+    cfg = PrepareConfig(
+        top_n=args.top,
+        views=args.views,
+        view_mode=args.view_mode,
+        geometry=args.geometry,
+        size=args.size,
+        batched=args.batched,
+        max_probes=args.max_probes,
+    )
     t0 = time.perf_counter()
-    q = encoding.embed(enc, crops)
-    rk = retrieve(mem, q, top_k=1)
-    t_emb = (time.perf_counter() - t0) / n
-    vcfg = VerifyConfig()
-    matcher = KeypointMatcher(KeypointConfig(features=args.features))
-    matcher.features(crops[0])  # model load outside the timing
-    matcher.stats = type(matcher.stats)()
-
-    def tick(done: int, total: int) -> None:
-        print(f"verified {done}/{total}", file=sys.stderr, flush=True)
-
-    ver = verify_rankings(mem, crops, q, rk, vcfg, matcher, progress=tick)
-    t_ver = np.array([v.seconds for v in ver])
-    width = 5
-    rows = {
-        "embedding": (ranked_ids(rk, width), t_emb * 1000, 0.0),
-        "embedding+verify": (ranked_ids(ver, width), (t_emb + t_ver.mean()) * 1000, 0.0),
-    }
-    icfg = replace(vcfg, mode="inliers")
-    inl_rank = []
-    for v, r in zip(ver, rk, strict=True):
-        by_id = {x.instance_id: x.inliers for x in v.instances}
-        head = r.instances[: vcfg.top_n]
-        order, _ = rerank(
-            [x.score for x in r.instances], [by_id[x.instance_id] for x in head], icfg
-        )
-        inl_rank.append([r.instances[j].instance_id for j in order[:width]])
-    rows["inliers-first"] = (np.asarray(inl_rank), rows["embedding+verify"][1], 0.0)
+    prep = prepare_verification(mem, cfg)
+    prep_s = time.perf_counter() - t0
+    save_verification(dst, prep, mem)
+    ver = load_verifier(dst, mem)
+    assert ver is not None
+    crops, true, rows = _queries(home, args.per_instance)
+    qf = np.load(home / "qfeat" / f"{name}.npy")[rows].astype(np.float32)
+    rk = retrieve(mem, qf, top_k=1, n_instances=max(cfg.top_n, 5))
+    t = true[rows]
+    glob = np.asarray([r.instances[0].instance_id for r in rk], np.int64)
     out = {
-        "machine": {"platform": platform.platform(), "python": sys.version.split()[0]},
-        "memory": str(args.memory.resolve()),
-        "encoder": mem.header.encoder,
-        "queries": n,
-        "instances_queried": int(len(np.unique(true))),
-        "memory_instances": int(len(mem.segment_ids)),
-        "verify": asdict(vcfg),
-        "keypoints": matcher.describe(),
-        "verify_ms_p50": float(np.median(t_ver) * 1000),
-        "verify_ms_p90": float(np.percentile(t_ver, 90) * 1000),
-        "rows": {},
+        "home": home.name,
+        "memory": name,
+        "queries": int(len(rows)),
+        "prepare_s": prep_s,
+        "prepare_parts_s": prep.seconds,
+        "calibration": {
+            k: v for k, v in prep.calibration.to_json().items() if k != "probe_obs_ids"
+        },
+        "map_global": float(mean_average_precision(t, glob[:, None])),
+        "probes": [asdict(p) for p in prep.probes],
     }
-    if args.keypoints_queries > 0:
-        first = {}
-        for i, t in enumerate(true.tolist()):
-            first.setdefault(t, i)
-        sel = sorted(first.values())[: args.keypoints_queries]
-        km = KeypointMatcher(KeypointConfig(features=args.features))
-        km._cache = matcher._cache  # reuse the extracted features
-        kr = keypoint_rankings(mem, [crops[i] for i in sel], 3, km, progress=tick)
-        rows["keypoints (subset)"] = (
-            ranked_ids(kr, width),
-            float(np.mean([r.seconds for r in kr]) * 1000),
-            1.0,
+    runs = {"selective": ver.cal}
+    if args.verify_all:
+        runs["verify_all"] = replace(ver.cal, threshold=1.0 + 1e-9)
+    for label, cal in runs.items():
+        ver.cal = cal
+        ids, secs, verified, changed = [], [], [], 0
+        for j, (r, q) in enumerate(zip(rows.tolist(), qf, strict=True)):
+            a = ver.answer(crops[r], q, rk[j], batched=args.batched)
+            top = int(a.ranking.instances[0].instance_id)
+            changed += top != glob[j]
+            ids.append(top)
+            if a.verified:
+                secs.append(a.seconds)
+                verified.append(j)
+        ids_a = np.asarray(ids, np.int64)
+        s = np.asarray(secs) if secs else np.zeros(1)
+        out[label] = {
+            "map": float(mean_average_precision(t, ids_a[:, None])),
+            "share_verified": len(verified) / max(len(rows), 1),
+            "answers_changed": int(changed),
+            "fixed": int(((ids_a == t) & (glob != t)).sum()),
+            "broken": int(((ids_a != t) & (glob == t)).sum()),
+            "verified_ms_mean": float(s.mean() * 1000) if secs else None,
+            "verified_ms_p50": float(np.median(s) * 1000) if secs else None,
+            "verified_ms_p90": float(np.percentile(s, 90) * 1000) if secs else None,
+        }
+        print(
+            f"{home.name} {name:<28} {label:<10} mAP {out['map_global']:.3f} -> "
+            f"{out[label]['map']:.3f}  verified {100 * out[label]['share_verified']:.0f}%  "
+            f"fixed {out[label]['fixed']} broken {out[label]['broken']}  "
+            f"ms/verified {out[label]['verified_ms_mean'] or 0:.0f}",
+            flush=True,
         )
-        sub_true = true[sel]
-        out["keypoints_subset"] = [int(i) for i in sel]
-    print(f"{n} queries of {len(np.unique(true))} instances; memory {mem!r}")
-    print(f"{'method':<22} {'mAP':>6} {'top-1':>6} {'ms/query':>9}")
-    for name, (ids, ms, subset) in rows.items():
-        t = sub_true if subset else true
-        m = mean_average_precision(t, ids)
-        top1 = float((ids[:, 0] == t).mean())
-        out["rows"][name] = {"map": m, "top1": top1, "ms_per_query": ms, "queries": int(len(t))}
-        print(f"{name:<22} {m:6.3f} {top1:6.3f} {ms:9.1f}")
+    ver.cal = runs["selective"]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark; prints one line per (home, memory, run) and optionally writes JSON."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, required=True)
+    ap.add_argument("--scratch", type=Path, required=True)
+    ap.add_argument("--homes", default=None, help="comma-separated home-* names (default all)")
+    ap.add_argument("--memories", default=None, help="comma-separated memory names (default all)")
+    ap.add_argument("--per-instance", type=int, default=None, help="first K queries per instance")
+    ap.add_argument("--view-mode", default="diverse", choices=("diverse", "cosine"))
+    ap.add_argument("--geometry", default="auto", choices=("auto", "fundamental", "homography"))
+    ap.add_argument("--size", type=int, default=192, help="keypoint image side (0 = native)")
+    ap.add_argument("--views", type=int, default=3)
+    ap.add_argument("--top", type=int, default=3)
+    ap.add_argument("--batched", action="store_true")
+    ap.add_argument("--max-probes", type=int, default=120, help="held-out views to calibrate on")
+    ap.add_argument("--verify-all", action="store_true", help="also verify every query")
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args(argv)
+    homes = sorted(p for p in args.work.glob("home-*") if (p / "memory").is_dir())
+    if args.homes:
+        homes = [h for h in homes if h.name in args.homes.split(",")]
+    res = []
+    for h in homes:
+        names = sorted(p.name for p in (h / "memory").iterdir() if (p / "header.json").is_file())
+        if args.memories:
+            names = [n for n in names if n in args.memories.split(",")]
+        for n in names:
+            res.append(run_memory(h, n, args))
+    doc = {
+        "machine": {"platform": platform.platform(), "python": sys.version.split()[0]},
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "settings": {k: str(v) for k, v in asdict(_ns(args)).items()},
+        "results": res,
+    }
+    if res:
+        gains = [r["selective"]["map"] - r["map_global"] for r in res]
+        doc["average_gain"] = float(np.mean(gains))
+        print(f"average mAP gain (selective): {doc['average_gain']:+.4f} over {len(res)} memories")
     if args.json:
-        args.json.write_text(json.dumps(out, indent=1) + "\n")
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(doc, indent=1) + "\n")
     return 0
+
+
+def _ns(args: argparse.Namespace):  # noqa: ANN202
+    from dataclasses import make_dataclass
+
+    fields = [(k, object) for k in vars(args)]
+    return make_dataclass("Args", fields)(**vars(args))
 
 
 if __name__ == "__main__":

@@ -4,7 +4,9 @@ Pipeline for one (query, stored crop) pair, as in Mod-IIN / GOAT's re-identifica
 
 1. each image is resized so its long side is ``size`` pixels (default 256; INTER_AREA when
    shrinking, bilinear when enlarging) — small crops are enlarged, so every image is matched at
-   the same scale;
+   the same scale; ``size = 0`` keeps the image at the resolution it was taken (crops are cut
+   from the frames without resizing), shrinking only images whose long side exceeds
+   :data:`NATIVE_MAX_SIDE`;
 2. ALIKED-n16 (default; or DISK) keypoints and descriptors, at most ``max_keypoints``; keypoints
    on the black padding of a square crop (pixels with all channels 0, dilated by
    ``padding_margin`` px) are dropped, since the padding's straight edges would otherwise match
@@ -33,6 +35,7 @@ import hashlib
 import logging
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -52,6 +55,8 @@ FEATURE_WEIGHTS = {
     "disk": ("disk-depth-save.pth", "disk_lightglue.pth"),
 }
 GEOMETRIES = ("fundamental", "homography")
+#: With ``size = 0`` (native resolution) images with a longer side than this are shrunk to it.
+NATIVE_MAX_SIDE = 640
 
 ImageLike = str | os.PathLike[str] | np.ndarray
 
@@ -62,7 +67,8 @@ class KeypointConfig:
 
     Attributes:
         features: ``"aliked"`` (default) or ``"disk"``.
-        size: long side in pixels every image is resized to.
+        size: long side in pixels every image is resized to (0: native resolution, see
+            :data:`NATIVE_MAX_SIDE`).
         max_keypoints: most keypoints per image.
         detection_threshold: ALIKED keypoint score threshold (DISK: top ``max_keypoints``).
         filter_threshold: LightGlue match confidence threshold.
@@ -104,8 +110,10 @@ class KeypointConfig:
             raise SimViewError(
                 f"geometry must be one of {', '.join(GEOMETRIES)}, got {self.geometry!r}"
             )
-        if not 32 <= self.size <= 2048:
-            raise SimViewError(f"keypoint image size must be in 32..2048 px, got {self.size}")
+        if not (self.size == 0 or 32 <= self.size <= 2048):
+            raise SimViewError(
+                f"keypoint image size must be 0 (native) or in 32..2048 px, got {self.size}"
+            )
         if self.max_keypoints < 8:
             raise SimViewError(f"max_keypoints must be >= 8, got {self.max_keypoints}")
         if not self.ransac_threshold > 0:
@@ -163,13 +171,16 @@ class Matcher(Protocol):
         ...
 
 
-def geometric_inliers(p0: np.ndarray, p1: np.ndarray, cfg: KeypointConfig) -> int:
+def geometric_inliers(
+    p0: np.ndarray, p1: np.ndarray, cfg: KeypointConfig, geometry: str | None = None
+) -> int:
     """Count matches consistent with one fundamental matrix (or homography), OpenCV USAC_MAGSAC.
 
     Args:
         p0: (M, 2) float matched points in image 0 (pixels).
         p1: (M, 2) float the corresponding points in image 1.
         cfg: geometry, threshold (pixels), confidence, iterations and ``min_matches``.
+        geometry: ``"fundamental"`` or ``"homography"`` instead of ``cfg.geometry``.
 
     Returns:
         The inlier count (0 with fewer than ``cfg.min_matches`` matches or no model found).
@@ -179,10 +190,13 @@ def geometric_inliers(p0: np.ndarray, p1: np.ndarray, cfg: KeypointConfig) -> in
     b = np.ascontiguousarray(p1, dtype=np.float64).reshape(-1, 2)
     if len(a) != len(b):
         raise ValueError(f"point sets differ in length: {len(a)} vs {len(b)}")
-    if len(a) < cfg.min_matches:
+    geometry = geometry or cfg.geometry
+    if geometry not in GEOMETRIES:
+        raise ValueError(f"geometry must be one of {GEOMETRIES}, got {geometry!r}")
+    if len(a) < max(cfg.min_matches, 8 if geometry == "fundamental" else 4):
         return 0
     try:
-        if cfg.geometry == "fundamental":
+        if geometry == "fundamental":
             _, mask = cv2.findFundamentalMat(
                 a,
                 b,
@@ -227,6 +241,8 @@ def resize_long_side(rgb: np.ndarray, size: int) -> np.ndarray:
     """Resize so the long side is ``size`` px (INTER_AREA shrinking, bilinear enlarging)."""
     cv2 = require_cv2()
     h, w = rgb.shape[:2]
+    if size == 0:
+        size = min(max(h, w), NATIVE_MAX_SIDE)
     s = size / max(h, w)
     if s == 1.0:
         return rgb
@@ -400,8 +416,11 @@ class KeypointMatcher:
         )
 
     # ------------------------------------------------------------------------ matching
-    def match(self, f0: Features, f1: Features) -> PairResult:
-        """LightGlue matches and geometric inliers between two feature sets."""
+    def match(self, f0: Features, f1: Features, geometry: str | None = None) -> PairResult:
+        """LightGlue matches and geometric inliers between two feature sets.
+
+        ``geometry`` (``"fundamental"``/``"homography"``) overrides ``cfg.geometry``.
+        """
         import torch
 
         self.stats.pairs += 1
@@ -424,7 +443,7 @@ class KeypointMatcher:
         self.stats.match_s += t1 - t0
         if len(m) == 0:
             return PairResult(0, 0)
-        inl = geometric_inliers(f0.keypoints[m[:, 0]], f1.keypoints[m[:, 1]], self.cfg)
+        inl = geometric_inliers(f0.keypoints[m[:, 0]], f1.keypoints[m[:, 1]], self.cfg, geometry)
         self.stats.ransac_s += time.perf_counter() - t1
         return PairResult(int(len(m)), inl)
 
@@ -437,6 +456,48 @@ class KeypointMatcher:
         if hit is None:
             hit = self._pairs[key] = self.match(self.features(a), self.features(b))
         return hit
+
+    def match_many(
+        self, query: Features, views: Sequence[Features], geometries: Sequence[str]
+    ) -> list[PairResult]:
+        """Match one query against several views in one batched LightGlue call.
+
+        Args:
+            query: the query's features.
+            views: the stored views' features.
+            geometries: the geometric model of each pair (``"fundamental"``/``"homography"``).
+
+        Returns:
+            One :class:`PairResult` per view (views or a query with fewer than ``min_matches``
+            keypoints score 0 without being matched).
+        """
+        from simview.verify.batch import match_batch
+
+        if len(geometries) != len(views):
+            raise ValueError("one geometry per view")
+        self.stats.pairs += len(views)
+        out = [PairResult(0, 0)] * len(views)
+        live = [
+            j
+            for j, v in enumerate(views)
+            if len(v) >= self.cfg.min_matches and len(query) >= self.cfg.min_matches
+        ]
+        if not live:
+            return out
+        self._build()
+        t0 = time.perf_counter()
+        with _Threads(self.cfg.threads):
+            ms = match_batch(self._matcher, query, [views[j] for j in live], self._device)
+        t1 = time.perf_counter()
+        self.stats.match_s += t1 - t0
+        for j, m in zip(live, ms, strict=True):
+            if len(m):
+                inl = geometric_inliers(
+                    query.keypoints[m[:, 0]], views[j].keypoints[m[:, 1]], self.cfg, geometries[j]
+                )
+                out[j] = PairResult(int(len(m)), inl)
+        self.stats.ransac_s += time.perf_counter() - t1
+        return out
 
     def inliers(self, query: ImageLike, crop: ImageLike) -> int:
         """Inlier count of a (query, stored crop) pair (:class:`Matcher`)."""

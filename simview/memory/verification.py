@@ -1,0 +1,362 @@
+"""Preparing a memory for selective verification: views, cached keypoints, calibration.
+
+:func:`prepare_verification` works from the memory alone (its vectors, crops and the camera
+poses of its source observation directories), never from queries:
+
+1. **views** — per instance, ``views`` stored crops spread over the directions the object was
+   seen from (:func:`simview.verify.selective.diverse_views`; bearing = direction from the
+   instance's centroid to the camera, in the floor plane; size = the longer side of the
+   object's box in the frame);
+2. **keypoints** of those views, extracted once (ALIKED) and kept for
+   :func:`save_verification` (``verify_features.npz``, owned by :mod:`simview.memory.files`);
+3. **probes** — up to ``probes_per_instance`` other crops per instance, each answered by the
+   memory without every row whose camera stood within ``holdout_radius`` m of the probe's
+   camera, then verified against the top candidates' views
+   (:mod:`simview.verify.calibrate`);
+4. **calibration** — :func:`simview.verify.calibrate.fit_calibration` on the probes.
+
+:func:`load_verifier` rebuilds the :class:`~simview.verify.selective.SelectiveVerifier` from a
+memory directory (None for memories without the files).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from simview.errors import SimViewError
+from simview.memory.files import read_verification, write_verification
+from simview.memory.store import Memory
+from simview.observe.table import read_observations
+from simview.verify.calibrate import (
+    Logistic,
+    Probe,
+    VerifyCalibration,
+    fit_calibration,
+)
+from simview.verify.keypoints import Features, KeypointConfig, KeypointMatcher
+from simview.verify.rerank import check_memory_crops
+from simview.verify.selective import SelectiveVerifier, StoredViews, diverse_views
+
+log = logging.getLogger(__name__)
+
+VIEW_MODES = ("diverse", "cosine")
+
+
+@dataclass(frozen=True)
+class PrepareConfig:
+    """Settings of :func:`prepare_verification`.
+
+    Attributes:
+        top_n: candidates verified per query.
+        views: stored views per instance.
+        probes_per_instance: held-out views per instance used to calibrate.
+        max_probes: most probes in all (instances evenly thinned beyond it).
+        holdout_radius: metres around a probe's camera whose rows are held out.
+        view_mode: ``"diverse"`` or ``"cosine"`` (see :mod:`simview.verify.selective`).
+        geometry: ``"auto"`` (homography for planar categories), ``"fundamental"`` or
+            ``"homography"``.
+        size: keypoint image long side (0: the crops' own resolution).
+        max_keypoints: most keypoints per image.
+        batched: match a query's pairs in one batched LightGlue call.
+    """
+
+    top_n: int = 3
+    views: int = 3
+    probes_per_instance: int = 2
+    max_probes: int = 120
+    holdout_radius: float = 0.75
+    view_mode: str = "diverse"
+    geometry: str = "auto"
+    size: int = 192
+    max_keypoints: int = 512
+    batched: bool = False
+
+    def __post_init__(self) -> None:
+        """Reject impossible settings with one line."""
+        if self.top_n < 2:
+            raise SimViewError(f"verification needs top_n >= 2 candidates, got {self.top_n}")
+        if self.views < 1 or self.probes_per_instance < 1 or self.max_probes < 4:
+            raise SimViewError("views >= 1, probes_per_instance >= 1 and max_probes >= 4 needed")
+        if not (self.holdout_radius >= 0 and math.isfinite(self.holdout_radius)):
+            raise SimViewError(f"holdout radius must be >= 0 m, got {self.holdout_radius}")
+        if self.view_mode not in VIEW_MODES:
+            raise SimViewError(f"view mode must be one of {', '.join(VIEW_MODES)}")
+        if self.geometry not in ("auto", "fundamental", "homography"):
+            raise SimViewError("geometry must be auto, fundamental or homography")
+
+    def keypoint_config(self) -> KeypointConfig:
+        """The matcher settings."""
+        return KeypointConfig(size=self.size, max_keypoints=self.max_keypoints)
+
+
+@dataclass(frozen=True)
+class RowGeometry:
+    """Where each memory row was seen from.
+
+    Attributes:
+        cam_xz: (N, 2) float64 camera (x, z) in metres (NaN when the source is gone).
+        bearing: (N,) radians from the instance centroid to the camera (NaN when unknown).
+        extent: (N,) float64 longer side of the object's box in the frame (pixels).
+    """
+
+    cam_xz: np.ndarray
+    bearing: np.ndarray
+    extent: np.ndarray
+
+
+def row_geometry(memory: Memory) -> RowGeometry:
+    """Camera positions, bearings and object sizes of the memory's rows from its sources."""
+    n = len(memory)
+    cam = np.full((n, 2), np.nan)
+    ext = np.full(n, np.nan)
+    for s, src in enumerate(memory.header.sources):
+        rows = np.flatnonzero(memory.source == s)
+        try:
+            t = read_observations(
+                src.path, columns=("obs_id", "pos_x", "pos_z", "x0", "y0", "x1", "y1")
+            )
+        except SimViewError as e:
+            log.warning("no camera poses for source %s (%s); views spread by index", src.path, e)
+            continue
+        ids = t.array("obs_id", np.int64)
+        at = {int(o): k for k, o in enumerate(ids.tolist())}
+        k = np.asarray([at.get(int(o), -1) for o in memory.source_obs_id[rows].tolist()])
+        ok = k >= 0
+        px, pz = t.array("pos_x", np.float64), t.array("pos_z", np.float64)
+        w = t.array("x1", np.float64) - t.array("x0", np.float64)
+        h = t.array("y1", np.float64) - t.array("y0", np.float64)
+        cam[rows[ok]] = np.c_[px[k[ok]], pz[k[ok]]]
+        ext[rows[ok]] = np.maximum(w, h)[k[ok]]
+    cent = np.full((n, 2), np.nan)
+    for i, rec in memory.instances.items():
+        if rec.centroid is not None:
+            cent[memory.instance_id == i] = (rec.centroid[0], rec.centroid[2])
+    d = cam - cent
+    bearing = np.arctan2(d[:, 1], d[:, 0])
+    ext = np.where(np.isnan(ext), 1.0, ext)
+    return RowGeometry(cam, bearing, ext)
+
+
+def _segments(memory: Memory) -> dict[int, np.ndarray]:
+    ends = np.r_[memory.segment_starts[1:], len(memory)]
+    return {
+        int(i): np.arange(s, e, dtype=np.int64)
+        for i, s, e in zip(
+            memory.segment_ids.tolist(), memory.segment_starts.tolist(), ends.tolist(), strict=True
+        )
+    }
+
+
+def choose_views(memory: Memory, geo: RowGeometry, k: int) -> dict[int, np.ndarray]:
+    """Instance id → (≤ k,) memory rows of its viewpoint-diverse verification views."""
+    return {
+        i: rows[diverse_views(geo.bearing[rows], geo.extent[rows], k)]
+        for i, rows in _segments(memory).items()
+    }
+
+
+def choose_probes(
+    memory: Memory, views: dict[int, np.ndarray], per_instance: int, max_probes: int
+) -> np.ndarray:
+    """Memory rows held out to calibrate: per instance, non-view rows spread evenly by index."""
+    seg = _segments(memory)
+    per = per_instance
+    while per > 1 and per * len(seg) > max_probes:
+        per -= 1
+    out = []
+    for i, rows in seg.items():
+        rest = np.setdiff1d(rows, views.get(i, np.zeros(0, np.int64)))
+        if len(rest) == 0:
+            continue
+        pick = np.unique(np.round(np.linspace(0, len(rest) - 1, per + 2)[1:-1]).astype(np.int64))
+        out.extend(rest[pick].tolist())
+    out = sorted(out)
+    if len(out) > max_probes:
+        out = [out[j] for j in np.round(np.linspace(0, len(out) - 1, max_probes)).astype(int)]
+    return np.asarray(out, np.int64)
+
+
+def _holdout(geo: RowGeometry, row: int, radius: float) -> np.ndarray:
+    """(N,) bool rows held out for a probe: its own row and rows seen from within ``radius``."""
+    p = geo.cam_xz[row]
+    out = np.zeros(len(geo.cam_xz), bool)
+    if not np.isnan(p).any():
+        d = np.linalg.norm(geo.cam_xz - p, axis=1)
+        out |= d < radius
+    out[row] = True
+    return out
+
+
+def global_top(
+    memory: Memory, q: np.ndarray, held: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Max-cosine ranking without the ``held`` rows: (ids (≤n,), scores (all remaining,))."""
+    sims = np.asarray(memory.vectors, np.float32) @ q.astype(np.float32)
+    sims = np.where(held, -np.inf, sims)
+    best = np.maximum.reduceat(sims, memory.segment_starts)
+    ids = np.asarray(memory.segment_ids, np.int64)
+    live = np.isfinite(best)
+    ids, best = ids[live], best[live]
+    order = np.lexsort((ids, -best))
+    return ids[order][:n], best[order].astype(np.float64)
+
+
+@dataclass(frozen=True)
+class PreparedVerification:
+    """A memory's verification views, their features and the fitted calibration.
+
+    Attributes:
+        calibration: the fitted :class:`~simview.verify.calibrate.VerifyCalibration`.
+        views: the :class:`~simview.verify.selective.StoredViews`.
+        seconds: wall-clock of each part (``views``, ``probes``, ``fit``).
+        probes: the held-out views the calibration was fitted on.
+    """
+
+    calibration: VerifyCalibration
+    views: StoredViews
+    seconds: dict[str, float]
+    probes: tuple[Probe, ...] = ()
+
+
+def prepare_verification(
+    memory: Memory,
+    cfg: PrepareConfig | None = None,
+    matcher: KeypointMatcher | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> PreparedVerification:
+    """Choose views, extract their keypoints, answer held-out views and fit the calibration.
+
+    Args:
+        memory: a memory with crop files.
+        cfg: settings.
+        matcher: the keypoint matcher (default: one with ``cfg.keypoint_config()``).
+        progress: called with (done, total) after each probe.
+
+    Returns:
+        :class:`PreparedVerification` (see the module docstring); only memory views are used.
+
+    Raises:
+        SimViewError: no crop files, or too few probes to fit.
+    """
+    cfg = cfg or PrepareConfig()
+    check_memory_crops(memory)
+    matcher = matcher or KeypointMatcher(cfg.keypoint_config())
+    t0 = time.perf_counter()
+    geo = row_geometry(memory)
+    rows = choose_views(memory, geo, cfg.views)
+    feats = {int(r): matcher.features(str(memory.crop[r])) for v in rows.values() for r in v}
+    t1 = time.perf_counter()
+    meta = {
+        "top_n": cfg.top_n,
+        "views": cfg.views,
+        "view_mode": cfg.view_mode,
+        "geometry": cfg.geometry,
+        "keypoints": asdict(matcher.cfg),
+        "holdout_radius": cfg.holdout_radius,
+        "count": len(memory),
+    }
+    views = StoredViews(rows, feats)
+    unfitted = VerifyCalibration(
+        Logistic((0.0, 0.0), 0.0), Logistic((0.0, 0.0, 0.0), 0.0), 0.0, probes=0,
+        accuracy_global=0.0, accuracy_selective=0.0, share_verified=0.0, **meta,
+    )  # fmt: skip
+    ver = SelectiveVerifier(memory, unfitted, views, matcher)
+    probe_rows = choose_probes(memory, rows, cfg.probes_per_instance, cfg.max_probes)
+    probes = []
+    rows_of = _segments(memory)
+    for j, r in enumerate(probe_rows.tolist()):
+        held = _holdout(geo, r, cfg.holdout_radius)
+        q = np.asarray(memory.vectors[r], np.float32)
+        ids, scores = global_top(memory, q, held, cfg.top_n)
+        true = int(memory.instance_id[r])
+        seg = rows_of[true]
+        if len(ids) < 2 or held[seg].all():
+            continue  # the probe's instance has no view left: no query could find it
+        fq = matcher.features(str(memory.crop[r]))
+        counts, matches, _ = ver.evidence(
+            fq, ids.tolist(), q, lambda rr, h=held: h[rr], cfg.batched
+        )
+        probes.append(
+            Probe(
+                obs_id=int(memory.obs_id[r]),
+                true_id=true,
+                cand_ids=tuple(int(i) for i in ids),
+                cosines=tuple(float(s) for s in scores[: len(ids)]),
+                inliers=tuple(int(k) for k in counts),
+                matches=tuple(int(k) for k in matches),
+                second=float(scores[1]),
+            )
+        )
+        if progress is not None:
+            progress(j + 1, len(probe_rows))
+    t2 = time.perf_counter()
+    cal = fit_calibration(probes, **meta)
+    t3 = time.perf_counter()
+    log.info(
+        "verification calibrated on %d held-out views: top-1 %.3f -> %.3f verifying %.0f%% "
+        "(threshold %.3f)",
+        cal.probes, cal.accuracy_global, cal.accuracy_selective, 100 * cal.share_verified,
+        cal.threshold,
+    )  # fmt: skip
+    return PreparedVerification(cal, views, {"views": t1 - t0, "probes": t2 - t1, "fit": t3 - t2})
+
+
+def save_verification(mem_dir: Path | str, prepared: PreparedVerification, memory: Memory) -> Path:
+    """Store the views' features and the calibration in the memory directory."""
+    order = sorted(prepared.views.features)
+    fs: list[Features] = [prepared.views.features[r] for r in order]
+    off = np.r_[0, np.cumsum([len(f) for f in fs])].astype(np.int64)
+    dim = fs[0].descriptors.shape[1] if fs else 0
+    arrays = {
+        "obs_id": np.asarray([int(memory.obs_id[r]) for r in order], np.int64),
+        "offsets": off,
+        "keypoints": np.concatenate([f.keypoints for f in fs]) if fs else np.zeros((0, 2)),
+        "descriptors": np.concatenate([f.descriptors for f in fs]) if fs else np.zeros((0, dim)),
+        "sizes": np.asarray([f.image_size for f in fs], np.int64).reshape(-1, 2),
+    }
+    return write_verification(mem_dir, prepared.calibration.to_json(), arrays)
+
+
+def load_verifier(
+    mem_dir: Path | str, memory: Memory, matcher: KeypointMatcher | None = None
+) -> SelectiveVerifier | None:
+    """The memory's :class:`~simview.verify.selective.SelectiveVerifier`, None without files.
+
+    Raises:
+        SimViewError: malformed files, or a calibration of a different memory (row count or
+            obs_ids that are not the memory's).
+    """
+    got = read_verification(mem_dir)
+    if got is None:
+        return None
+    doc, a = got
+    cal = VerifyCalibration.from_json(doc, str(mem_dir))
+    if cal.count != len(memory):
+        raise SimViewError(
+            f"{mem_dir}: the verification calibration is for {cal.count} rows, the memory has "
+            f"{len(memory)}; re-run `simview register --verify-calibrate`"
+        )
+    at = {int(o): r for r, o in enumerate(memory.obs_id.tolist())}
+    feats: dict[int, Features] = {}
+    for v, o in enumerate(a["obs_id"].tolist()):
+        if int(o) not in at:
+            raise SimViewError(f"{mem_dir}: verification view obs_id {o} is not in the memory")
+        s, e = int(a["offsets"][v]), int(a["offsets"][v + 1])
+        feats[at[int(o)]] = Features(
+            a["keypoints"][s:e],
+            a["descriptors"][s:e],
+            (int(a["sizes"][v][0]), int(a["sizes"][v][1])),
+        )
+    rows: dict[int, list[int]] = {}
+    for r in sorted(feats):
+        rows.setdefault(int(memory.instance_id[r]), []).append(r)
+    views = StoredViews({i: np.asarray(v, np.int64) for i, v in rows.items()}, feats)
+    matcher = matcher or KeypointMatcher(KeypointConfig(**cal.keypoints))
+    return SelectiveVerifier(memory, cal, views, matcher)

@@ -1,0 +1,249 @@
+"""Selective verification: re-rank a query only when its calibrated confidence is low.
+
+For a query with global ranking (max cosine per instance), the calibrated confidence
+q = P(top-1 right | c₁, c₁ − c₂) is computed (:class:`~simview.verify.calibrate.VerifyCalibration`).
+When q ≥ τ the global ranking is returned unchanged and nothing is matched. Otherwise the query
+crop is described once (ALIKED), matched against each of the top ``top_n`` candidates'
+verification views (LightGlue + a homography for planar categories, a fundamental matrix
+otherwise), and the candidates are re-ordered by the calibrated s = b₁·c + b₂·log(1 + inliers);
+the other instances keep their global order after them.
+
+Verification views (:class:`StoredViews`) are chosen once per memory for viewpoint diversity
+(:func:`diverse_views`) and their keypoints are computed once, when the memory is prepared for
+verification, and stored with it (:mod:`simview.memory.verification`), so a query pays only its
+own extraction and its pairs. With ``view_mode = "cosine"`` the candidate's views with the highest
+cosine to the query are matched instead (features from the matcher's cache).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from simview.verify.calibrate import (
+    VerifyCalibration,
+    combined_order,
+    evidence_features,
+    pair_geometry,
+)
+from simview.verify.keypoints import Features, ImageLike, KeypointMatcher, load_rgb
+from simview.verify.rerank import Memory, VerifiedInstance, VerifiedRanking
+
+
+def diverse_views(bearing: np.ndarray, extent: np.ndarray, k: int) -> np.ndarray:
+    """Up to ``k`` indices of one instance's views spread over the directions it was seen from.
+
+    The first view is the one where the object is largest (most pixels to match); each next one
+    is, among views at least half as large as the median, the one whose bearing (direction from
+    the object to the camera, radians) is farthest from the views already chosen (ties: larger,
+    then lower index). Views without a bearing (NaN) are spread evenly by index instead.
+
+    Args:
+        bearing: (n,) radians, NaN when unknown.
+        extent: (n,) object size in the frame (pixels; the longer side of its box).
+        k: views wanted.
+
+    Returns:
+        (min(k, n),) int64 distinct indices into the inputs.
+    """
+    n = len(bearing)
+    if n == 0 or k <= 0:
+        return np.zeros(0, np.int64)
+    ext = np.asarray(extent, np.float64)
+    b = np.asarray(bearing, np.float64)
+    first = int(np.lexsort((np.arange(n), -ext))[0])
+    chosen = [first]
+    if np.isnan(b).any():
+        rest = np.unique(np.round(np.linspace(0, n - 1, max(k, 1))).astype(np.int64))
+        for r in rest.tolist():
+            if len(chosen) >= min(k, n):
+                break
+            if r not in chosen:
+                chosen.append(r)
+        return np.asarray(chosen[:k], np.int64)
+    ok = ext >= 0.5 * np.median(ext)
+    while len(chosen) < min(k, n):
+        diff = np.abs(np.angle(np.exp(1j * (b[:, None] - b[chosen][None, :]))))
+        gap = diff.min(1)
+        gap[~ok] -= 10.0  # small views only when no large one is left
+        gap[chosen] = -np.inf
+        chosen.append(int(np.lexsort((np.arange(n), -ext, -gap))[0]))
+    return np.asarray(chosen, np.int64)
+
+
+@dataclass(frozen=True)
+class StoredViews:
+    """A memory's verification views and their cached local features.
+
+    Attributes:
+        rows: instance id → (V,) int64 memory rows of its views.
+        features: memory row → :class:`~simview.verify.keypoints.Features`.
+    """
+
+    rows: Mapping[int, np.ndarray]
+    features: Mapping[int, Features]
+
+
+@dataclass(frozen=True)
+class SelectiveAnswer:
+    """One query's answer under selective verification.
+
+    Attributes:
+        ranking: the global ranking (not verified) or a re-ranked
+            :class:`~simview.verify.rerank.VerifiedRanking`.
+        confidence: calibrated P(global top-1 right).
+        verified: whether it was below the threshold and matched.
+        seconds: wall-clock of its verification (query extraction + matching; 0 when not).
+        pairs: image pairs matched.
+    """
+
+    ranking: Any
+    confidence: float
+    verified: bool
+    seconds: float
+    pairs: int
+
+
+class SelectiveVerifier:
+    """Calibrated, selective keypoint verification over one memory.
+
+    Args:
+        memory: the memory (its vectors, crops, segments and instance categories).
+        calibration: the memory's fitted :class:`~simview.verify.calibrate.VerifyCalibration`.
+        views: its :class:`StoredViews`.
+        matcher: a :class:`~simview.verify.keypoints.KeypointMatcher` with the calibration's
+            keypoint settings.
+    """
+
+    def __init__(
+        self,
+        memory: Memory,
+        calibration: VerifyCalibration,
+        views: StoredViews,
+        matcher: KeypointMatcher,
+    ) -> None:
+        self.memory = memory
+        self.cal = calibration
+        self.views = views
+        self.matcher = matcher
+
+    def candidate_rows(
+        self, iid: int, qvec: np.ndarray | None, exclude: Callable[[np.ndarray], np.ndarray] | None
+    ) -> np.ndarray:
+        """The rows of instance ``iid`` matched for one query (``exclude``: a row mask filter)."""
+        if self.cal.view_mode == "cosine" and qvec is not None:
+            seg = _segments(self.memory).get(int(iid), np.zeros(0, np.int64))
+            if exclude is not None:
+                seg = seg[~exclude(seg)]
+            sims = np.asarray(self.memory.vectors[seg], np.float32) @ qvec
+            return seg[np.lexsort((seg, -sims))[: self.cal.views]]
+        rows = np.asarray(self.views.rows.get(int(iid), np.zeros(0, np.int64)), np.int64)
+        if exclude is not None and len(rows):
+            rows = rows[~exclude(rows)]
+        return rows
+
+    def _features(self, row: int) -> Features:
+        f = self.views.features.get(int(row))
+        return f if f is not None else self.matcher.features(str(self.memory.crop[row]))
+
+    def evidence(
+        self,
+        query: Features,
+        cand_ids: Sequence[int],
+        qvec: np.ndarray | None = None,
+        exclude: Callable[[np.ndarray], np.ndarray] | None = None,
+        batched: bool = False,
+    ) -> tuple[list[int], list[int], int]:
+        """Per candidate: largest inliers with its views, that pair's matches; pairs matched."""
+        geo = self.cal.geometry
+        per: list[np.ndarray] = []
+        feats: list[Features] = []
+        geoms: list[str] = []
+        for iid in cand_ids:
+            rows = self.candidate_rows(int(iid), qvec, exclude)
+            per.append(rows)
+            cat = self.memory.instances[int(iid)].category
+            for r in rows.tolist():
+                feats.append(self._features(r))
+                geoms.append(pair_geometry(cat, geo))
+        if batched:
+            res = self.matcher.match_many(query, feats, geoms)
+        else:
+            res = [self.matcher.match(query, f, g) for f, g in zip(feats, geoms, strict=True)]
+        inl, mat, j = [], [], 0
+        for rows in per:
+            part = res[j : j + len(rows)]
+            j += len(rows)
+            best = max(part, key=lambda p: (p.inliers, p.matches)) if part else None
+            inl.append(int(best.inliers) if best else 0)
+            mat.append(int(best.matches) if best else 0)
+        return inl, mat, len(feats)
+
+    def answer(
+        self, image: ImageLike, qvec: np.ndarray, ranking: Any, batched: bool = False
+    ) -> SelectiveAnswer:
+        """Verify one query if unsure.
+
+        Args:
+            image: the query crop (path or RGB array), as embedded.
+            qvec: (d,) its L2-normalised feature.
+            ranking: its global :class:`~simview.memory.Ranking` (instances by max cosine).
+            batched: match all pairs in one batched LightGlue call.
+
+        Returns:
+            :class:`SelectiveAnswer`; unchanged ranking when the confidence is ≥ the threshold.
+        """
+        inst = list(ranking.instances)
+        if not inst:
+            return SelectiveAnswer(ranking, 0.0, False, 0.0, 0)
+        c1 = float(inst[0].score)
+        c2 = float(inst[1].score) if len(inst) > 1 else -1.0
+        q = self.cal.confidence_of(c1, c2)
+        if not q < self.cal.threshold or len(inst) < 2:
+            return SelectiveAnswer(ranking, q, False, 0.0, 0)
+        t0 = time.perf_counter()
+        fq = self.matcher.features(load_rgb(image))
+        head = inst[: self.cal.top_n]
+        counts, matches, pairs = self.evidence(
+            fq, [int(r.instance_id) for r in head], np.asarray(qvec, np.float32), None, batched
+        )
+        cos = [r.score for r in head]
+        order = combined_order(cos, counts, matches, self.cal.combine)
+        s = self.cal.combine.logit(evidence_features(cos, counts, matches))
+        new = []
+        for j in order.tolist():
+            r = head[j]
+            new.append(_vi(r, counts[j], float(s[j])))
+        for r in inst[len(head) :]:
+            new.append(_vi(r, -1, float(r.score)))
+        secs = time.perf_counter() - t0
+        return SelectiveAnswer(VerifiedRanking(tuple(new), secs, pairs), q, True, secs, pairs)
+
+
+def _vi(r: Any, inliers: int, score: float) -> VerifiedInstance:
+    return VerifiedInstance(
+        instance_id=int(r.instance_id),
+        category=str(r.category),
+        cosine=float(r.score),
+        inliers=int(inliers),
+        score=score,
+        obs_id=int(r.obs_id),
+        crop=str(r.crop),
+        position=r.position,
+    )
+
+
+def _segments(memory: Memory) -> dict[int, np.ndarray]:
+    starts = np.asarray(memory.segment_starts, np.int64)
+    ends = np.r_[starts[1:], len(memory)]
+    return {
+        int(i): np.arange(s, e, dtype=np.int64)
+        for i, s, e in zip(memory.segment_ids.tolist(), starts.tolist(), ends.tolist(), strict=True)
+    }
+
+
+__all__ = ["SelectiveAnswer", "SelectiveVerifier", "StoredViews", "diverse_views"]

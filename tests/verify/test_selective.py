@@ -1,0 +1,87 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from verify_helpers import make_memory
+
+from simview.memory.retrieve import retrieve
+from simview.verify.calibrate import Logistic, VerifyCalibration
+from simview.verify.keypoints import Features, KeypointConfig, PairResult
+from simview.verify.selective import SelectiveVerifier, StoredViews
+
+
+class TagMatcher:
+    """Features tagged by the instance of a crop; inliers = ``hits`` for the favoured instance."""
+
+    def __init__(self, memory, favour, hits=100):
+        self.cfg = KeypointConfig()
+        self.memory = memory
+        self.favour = favour
+        self.hits = hits
+        self.extracted = 0
+        self.matched = 0
+
+    def features(self, image):
+        self.extracted += 1
+        return Features(np.zeros((20, 2), np.float32), np.zeros((20, 4), np.float32), (8, 8))
+
+    def match(self, f0, f1, geometry=None):
+        self.matched += 1
+        return PairResult(self.hits, self.hits if f1.image_size == (9, 9) else 0)
+
+    def match_many(self, f0, fs, geometries):
+        return [self.match(f0, f, g) for f, g in zip(fs, geometries, strict=True)]
+
+
+def _views(memory, favour):
+    rows, feats = {}, {}
+    for i, s in zip(memory.segment_ids.tolist(), memory.segment_starts.tolist(), strict=True):
+        rows[i] = np.asarray([s], np.int64)
+        size = (9, 9) if i == favour else (8, 8)
+        feats[s] = Features(np.zeros((20, 2), np.float32), np.zeros((20, 4), np.float32), size)
+    return StoredViews(rows, feats)
+
+
+CONF = Logistic((10.0, 30.0), -8.0)
+
+
+def _cal(threshold):
+    return VerifyCalibration(
+        confidence=CONF, combine=Logistic((1.0, 1.0, 0.0), 0.0), threshold=threshold, top_n=3,
+        views=1, view_mode="diverse", geometry="auto", keypoints={}, holdout_radius=0.5,
+        count=0, probes=10, accuracy_global=0.5, accuracy_selective=0.6, share_verified=0.5,
+    )  # fmt: skip
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**16), st.floats(0.0, 1.0))
+def test_a_confident_answer_is_never_changed_nor_matched(tmp_path_factory, seed, tau):
+    tmp = tmp_path_factory.mktemp("m")
+    mem = make_memory(tmp, {1: 3, 2: 3, 3: 3, 4: 3}, seed=seed % 50)
+    q = np.random.default_rng(seed).standard_normal((1, mem.vectors.shape[1])).astype(np.float32)
+    q /= np.linalg.norm(q)
+    rk = retrieve(mem, q, top_k=1)[0]
+    favour = int(rk.instances[-1].instance_id)  # matching would promote the last instance
+    m = TagMatcher(mem, favour)
+    ver = SelectiveVerifier(mem, _cal(tau), _views(mem, favour), m)
+    a = ver.answer(np.zeros((8, 8, 3), np.uint8), q[0], rk)
+    conf = ver.cal.confidence_of(rk.instances[0].score, rk.instances[1].score)
+    assert a.confidence == pytest.approx(conf)
+    if conf >= tau:
+        assert not a.verified and a.ranking is rk and m.extracted == m.matched == 0
+    else:
+        assert a.verified and a.pairs == m.matched > 0
+
+
+def test_an_unsure_answer_is_reordered_by_the_calibrated_score(tmp_path):
+    mem = make_memory(tmp_path, {1: 3, 2: 3, 3: 3, 4: 3}, seed=3)
+    q = np.asarray(mem.vectors[0], np.float32)
+    rk = retrieve(mem, q[None], top_k=1)[0]
+    second = int(rk.instances[1].instance_id)
+    ver = SelectiveVerifier(mem, _cal(2.0), _views(mem, second), TagMatcher(mem, second))
+    a = ver.answer(np.zeros((8, 8, 3), np.uint8), q, rk)
+    assert a.verified
+    assert a.ranking.best.instance_id == second
+    ids = a.ranking.ids()
+    assert sorted(ids) == sorted(r.instance_id for r in rk.instances)  # nothing lost
+    assert ids[3:] == [r.instance_id for r in rk.instances[3:]]  # unverified keep their order
