@@ -4,7 +4,8 @@ Usage:
     python bench/verify.py --work WORK_DIR --scratch DIR [--homes home-0,home-1]
         [--memories effnet-lite0,...] [--per-instance K] [--view-mode diverse|cosine]
         [--geometry auto|fundamental|homography] [--size PX] [--views V] [--top N]
-        [--batched] [--verify-all] [--max-probes P] [--json OUT.json]
+        [--batched] [--verify-all] [--max-probes P]
+        [--feature-cache DIR] [--json OUT.json]
 
 ``WORK_DIR`` is a ``simview demo`` / ``evaluate`` work directory (``home-*/memory/<name>/``,
 ``home-*/qfeat/<name>.npy`` and ``home-*/queries/queries.parquet``). Each memory is copied to
@@ -84,11 +85,14 @@ def run_memory(home: Path, name: str, args: argparse.Namespace) -> dict:
         batched=args.batched,
         max_probes=args.max_probes,
     )
+    from simview.verify.keypoints import KeypointMatcher
+
+    matcher = KeypointMatcher(cfg.keypoint_config(), cache_dir=args.feature_cache)
     t0 = time.perf_counter()
-    prep = prepare_verification(mem, cfg)
+    prep = prepare_verification(mem, cfg, matcher)
     prep_s = time.perf_counter() - t0
     save_verification(dst, prep, mem)
-    ver = load_verifier(dst, mem)
+    ver = load_verifier(dst, mem, matcher)
     assert ver is not None
     crops, true, rows = _queries(home, args.per_instance)
     qf = np.load(home / "qfeat" / f"{name}.npy")[rows].astype(np.float32)
@@ -160,6 +164,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batched", action="store_true")
     ap.add_argument("--max-probes", type=int, default=120, help="held-out views to calibrate on")
     ap.add_argument("--verify-all", action="store_true", help="also verify every query")
+    ap.add_argument(
+        "--feature-cache",
+        type=Path,
+        default=None,
+        help="on-disk cache of stored crops' keypoints (prepare only; queries never use it)",
+    )
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     homes = sorted(p for p in args.work.glob("home-*") if (p / "memory").is_dir())

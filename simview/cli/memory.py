@@ -37,6 +37,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
     p.add_argument("--dtype", choices=("float32", "float16"), default="float32")
+    p.add_argument(
+        "--verify-calibrate",
+        action="store_true",
+        help="also choose verification views, cache their keypoints and fit selective "
+        "verification on held-out memory views (needs the verify extra; about a minute)",
+    )
     p.set_defaults(func=_register)
 
     q = sub.add_parser(
@@ -45,7 +51,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         description="Embed each image with the memory's encoder (as recorded in its header), "
         "rank the instances by max cosine similarity and place a navigation goal. With --verify "
         "the top instances are re-ranked by keypoint matching (ALIKED + LightGlue + RANSAC): "
-        "score' = cosine + min(inliers, 50) / 50 (docs/navigation.md).",
+        "score' = cosine + min(inliers, 50) / 50 (docs/navigation.md); a memory registered "
+        "with --verify-calibrate is instead verified selectively, only when its calibrated "
+        "confidence is low, with the combination fitted on its own views (docs/verify.md).",
     )
     q.add_argument("mem_dir", type=Path, metavar="MEM_DIR")
     q.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
@@ -90,6 +98,17 @@ def _register(args: argparse.Namespace) -> int:
         f"{path}: {h.count} vectors of {h.n_instances} instances "
         f"({h.encoder}, d={h.dim}, {h.dtype}, {len(h.sources)} source(s))"
     )
+    if args.verify_calibrate:
+        from simview.memory.verification import prepare_verification, save_verification
+
+        prep = prepare_verification(mem)
+        save_verification(path, prep, mem)
+        c = prep.calibration
+        print(
+            f"{path}: verification calibrated on {c.probes} held-out views: top-1 "
+            f"{c.accuracy_global:.3f} -> {c.accuracy_selective:.3f} verifying "
+            f"{100 * c.share_verified:.0f}% (threshold {c.threshold:.3f})"
+        )
     return 0
 
 
@@ -153,6 +172,13 @@ def _query(args: argparse.Namespace) -> int:
         )
         matcher = KeypointMatcher(KeypointConfig(features=args.features, device=args.device))
     mem = Memory.load(args.mem_dir)
+    selective = None
+    if args.verify:
+        from simview.memory.verification import load_verifier
+
+        selective = load_verifier(args.mem_dir, mem)  # calibrated on the memory's own views
+        if selective is not None:
+            verify = matcher = None
     # Goals are placed after retrieval succeeded (a bad image fails before the scene loads).
     ctx: GoalContext | None = None
     note = ""
@@ -173,6 +199,7 @@ def _query(args: argparse.Namespace) -> int:
         precision=args.precision,
         verify=verify,
         matcher=matcher,
+        selective=selective,
     )
     lines = []
     for f in found:

@@ -383,7 +383,10 @@ def write_verification(
     if missing:
         raise SimViewError(f"verification features lack {', '.join(missing)}")
     with atomic_path(d / VERIFY_FEATURES) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **{k: np.asarray(arrays[k], t) for k, (t, _) in _VERIFY_ARRAYS.items()})
+        named: dict[str, Any] = {
+            k: np.asarray(arrays[k], t) for k, (t, _) in _VERIFY_ARRAYS.items()
+        }
+        np.savez(fh, **named)
     write_json(d / VERIFY_CALIBRATION, calibration)
     return d
 

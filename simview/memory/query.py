@@ -6,7 +6,9 @@ The encoder is rebuilt from the memory's header (``encoder_spec`` and ``weights`
 is always embedded like the stored crops, and a rebuilt encoder whose weights hash differs is
 refused. With ``verify`` the global ranking is
 re-ranked by keypoint verification (:func:`simview.verify.rerank.verify_rankings`: ALIKED +
-LightGlue + RANSAC on the top-N instances' best M crops, score' = cos + λ·min(inliers, cap)/cap).
+LightGlue + RANSAC on the top-N instances' best M crops, score' = cos + λ·min(inliers, cap)/cap);
+with ``selective`` only unsure queries are re-ranked, by the memory's own calibration
+(:mod:`simview.verify.selective`).
 
 Latency: each answer's ``seconds`` is the batch's embedding + retrieval wall-clock divided by the
 number of images, plus, when verifying, that image's own verification wall-clock.
@@ -33,6 +35,7 @@ if TYPE_CHECKING:
     from simview.models import Encoder
     from simview.verify.keypoints import Matcher
     from simview.verify.rerank import VerifiedRanking, VerifyConfig
+    from simview.verify.selective import SelectiveVerifier
 
 log = logging.getLogger(__name__)
 
@@ -119,6 +122,7 @@ def answer_queries(
     precision: str = "auto",
     verify: VerifyConfig | None = None,
     matcher: Matcher | None = None,
+    selective: SelectiveVerifier | None = None,
 ) -> list[QueryAnswer]:
     """Retrieve the instance for each query image.
 
@@ -138,6 +142,10 @@ def answer_queries(
             retrieved for it; the answer keeps ``n_instances`` of them.
         matcher: the keypoint matcher for ``verify`` (default: a new
             :class:`~simview.verify.keypoints.KeypointMatcher`).
+        selective: calibrated selective verification of the memory
+            (:func:`simview.memory.verification.load_verifier`): each query is re-ranked only
+            when its calibrated confidence is below the memory's threshold (then ``verify`` is
+            not used).
 
     Returns:
         One answer per image, in order.
@@ -164,12 +172,23 @@ def answer_queries(
     n_take = n_instances
     if verify is not None and n_instances is not None:
         n_take = max(n_instances, verify.top_n)
+    if selective is not None and n_instances is not None:
+        n_take = max(n_instances, selective.cal.top_n, 2)
     rankings: Sequence[Ranking | VerifiedRanking] = retrieve(
         memory, q, top_k=top_k, aggregate=aggregate, n_instances=n_take, encoder=encoder
     )
     per = (time.perf_counter() - t0) / max(len(paths), 1)
     seconds = [per] * len(paths)
-    if verify is not None:
+    if selective is not None:
+        sel = [selective.answer(rgb, q[b], rankings[b]) for b, (_, rgb) in enumerate(decoded)]
+        seconds = [per + a.seconds for a in sel]
+        rankings = [
+            replace(a.ranking, instances=a.ranking.instances[:n_instances])
+            if n_instances is not None
+            else a.ranking
+            for a in sel
+        ]
+    elif verify is not None:
         from simview.verify.rerank import verify_rankings
 
         ver = verify_rankings(memory, [str(p) for p in paths], q, rankings, verify, matcher)

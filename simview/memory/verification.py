@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -194,6 +195,15 @@ def _holdout(geo: RowGeometry, row: int, radius: float) -> np.ndarray:
     return out
 
 
+def _mask(held: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """A filter telling which of some rows are held out."""
+
+    def f(rows: np.ndarray) -> np.ndarray:
+        return np.asarray(held[rows], bool)
+
+    return f
+
+
 def global_top(
     memory: Memory, q: np.ndarray, held: np.ndarray, n: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -253,7 +263,7 @@ def prepare_verification(
     rows = choose_views(memory, geo, cfg.views)
     feats = {int(r): matcher.features(str(memory.crop[r])) for v in rows.values() for r in v}
     t1 = time.perf_counter()
-    meta = {
+    meta: dict[str, Any] = {
         "top_n": cfg.top_n,
         "views": cfg.views,
         "view_mode": cfg.view_mode,
@@ -280,9 +290,7 @@ def prepare_verification(
         if len(ids) < 2 or held[seg].all():
             continue  # the probe's instance has no view left: no query could find it
         fq = matcher.features(str(memory.crop[r]))
-        counts, matches, _ = ver.evidence(
-            fq, ids.tolist(), q, lambda rr, h=held: h[rr], cfg.batched
-        )
+        counts, matches, _ = ver.evidence(fq, ids.tolist(), q, _mask(held), cfg.batched)
         probes.append(
             Probe(
                 obs_id=int(memory.obs_id[r]),
@@ -305,7 +313,8 @@ def prepare_verification(
         cal.probes, cal.accuracy_global, cal.accuracy_selective, 100 * cal.share_verified,
         cal.threshold,
     )  # fmt: skip
-    return PreparedVerification(cal, views, {"views": t1 - t0, "probes": t2 - t1, "fit": t3 - t2})
+    secs = {"views": t1 - t0, "probes": t2 - t1, "fit": t3 - t2}
+    return PreparedVerification(cal, views, secs, tuple(probes))
 
 
 def save_verification(mem_dir: Path | str, prepared: PreparedVerification, memory: Memory) -> Path:

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from simview.models import Encoder
     from simview.verify.keypoints import Matcher
     from simview.verify.rerank import VerifyConfig
+    from simview.verify.selective import SelectiveVerifier
 
 Vec3 = tuple[float, float, float]
 
@@ -197,6 +198,7 @@ def locate(
     precision: str = "auto",
     verify: VerifyConfig | None = None,
     matcher: Matcher | None = None,
+    selective: SelectiveVerifier | None = None,
 ) -> list[Found]:
     """Retrieve the instance each image shows and place its navigation goal.
 
@@ -212,6 +214,7 @@ def locate(
         precision: ``"auto"``, ``"fp32"`` or ``"bf16"``.
         verify: re-rank by keypoint verification (None = global ranking only).
         matcher: the keypoint matcher for ``verify``.
+        selective: calibrated selective verification (see ``answer_queries``).
 
     Returns:
         One :class:`Found` per image, in order.
@@ -231,6 +234,7 @@ def locate(
         precision=precision,
         verify=verify,
         matcher=matcher,
+        selective=selective,
     )
     cached: dict[int, Vec3 | None] = {}
     out = []

@@ -17,11 +17,32 @@ Torch is imported when called (the ``verify`` extra).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from simview.verify.keypoints import Features
+
+class Features(Protocol):
+    """What is matched (:class:`simview.verify.keypoints.Features` is one)."""
+
+    @property
+    def keypoints(self) -> np.ndarray:
+        """(N, 2) float32 pixel positions."""
+        ...
+
+    @property
+    def descriptors(self) -> np.ndarray:
+        """(N, D) float32 descriptors."""
+        ...
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(width, height) in pixels."""
+        ...
+
+    def __len__(self) -> int:
+        """Number of keypoints."""
+        ...
 
 
 def match_batch(

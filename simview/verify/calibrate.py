@@ -22,8 +22,9 @@ Then, with labels known because the probe is a memory view:
   inliers or matches never lower a candidate — which replaces the hand-set λ and inlier cap;
 - **threshold** τ: a query is verified only when q < τ. τ is the value, among 0 and the
   probes' confidences, that maximises the probes' top-1 accuracy when only the probes below it
-  are re-ordered (ties: the smallest τ, i.e. the fewest verified). When verification never
-  raises the probes' accuracy τ = 0: nothing is verified.
+  are re-ordered (ties: the smallest τ, i.e. the fewest verified). Unless the best τ fixes at
+  least max(2, 2 % of the probes) more probes than it breaks, τ = 0: nothing is verified (a
+  gain that small is within the probes' noise, and verifying then risks losing accuracy).
 
 Logistic fits are Newton (IRLS) steps on standardised features with a small L2 penalty (1e-2),
 deterministic. NumPy only.
@@ -268,7 +269,7 @@ class VerifyCalibration:
 
 
 def choose_threshold(
-    conf: np.ndarray, right_global: np.ndarray, right_verified: np.ndarray
+    conf: np.ndarray, right_global: np.ndarray, right_verified: np.ndarray, min_gain: int = 1
 ) -> float:
     """τ maximising mean(where(conf < τ, right_verified, right_global)); ties: smallest τ.
 
@@ -276,6 +277,7 @@ def choose_threshold(
         conf: (P,) confidences.
         right_global: (P,) bool, global top-1 right.
         right_verified: (P,) bool, top-1 right after re-ordering.
+        min_gain: the least net number of probes fixed (fixed − broken) worth verifying for.
 
     Returns:
         τ in {0} ∪ {between each distinct confidence and the next}; 0 when no τ beats
@@ -289,7 +291,7 @@ def choose_threshold(
     u = np.unique(c)  # verifying every probe with confidence <= u[k]
     delta = v.astype(int) - g.astype(int)
     gain = np.asarray([delta[c <= x].sum() for x in u])
-    if gain.max() <= 0:
+    if gain.max() < max(min_gain, 1):
         return 0.0
     k = int(np.argmax(gain))  # first (smallest) maximum
     if k + 1 < len(u):
@@ -333,7 +335,9 @@ def fit_calibration(probes: Sequence[Probe], **meta: Any) -> VerifyCalibration:
         ]
     )
     conf = conf_model.prob(np.c_[top1, top1 - top2])
-    tau = choose_threshold(conf, right_g, right_v) if max(combine.weights[1:]) > 0 else 0.0
+    min_gain = max(2, math.ceil(0.02 * len(probes)))
+    useful = max(combine.weights[1:]) > 0
+    tau = choose_threshold(conf, right_g, right_v, min_gain) if useful else 0.0
     sel = conf < tau
     return VerifyCalibration(
         confidence=conf_model,

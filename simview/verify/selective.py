@@ -5,8 +5,10 @@ q = P(top-1 right | c₁, c₁ − c₂) is computed (:class:`~simview.verify.ca
 When q ≥ τ the global ranking is returned unchanged and nothing is matched. Otherwise the query
 crop is described once (ALIKED), matched against each of the top ``top_n`` candidates'
 verification views (LightGlue + a homography for planar categories, a fundamental matrix
-otherwise), and the candidates are re-ordered by the calibrated s = b₁·c + b₂·log(1 + inliers);
-the other instances keep their global order after them.
+otherwise; a pair's evidence is its inliers beyond the model's minimal sample, since any 8
+matches fit some fundamental matrix), and the candidates are re-ordered by the calibrated
+s = b₁·c + b₂·log(1 + inliers) + b₃·log(1 + matches); the other instances keep their global
+order after them.
 
 Verification views (:class:`StoredViews`) are chosen once per memory for viewpoint diversity
 (:func:`diverse_views`) and their keypoints are computed once, when the memory is prepared for
@@ -73,6 +75,16 @@ def diverse_views(bearing: np.ndarray, extent: np.ndarray, k: int) -> np.ndarray
         gap[chosen] = -np.inf
         chosen.append(int(np.lexsort((np.arange(n), -ext, -gap))[0]))
     return np.asarray(chosen, np.int64)
+
+
+#: Matches that any fundamental matrix (7-point minimal sample, 8 with the 8-point check) or
+#: homography (4) fits exactly: they are not evidence.
+MINIMAL_SAMPLE = {"fundamental": 8, "homography": 4}
+
+
+def excess_inliers(inliers: int, geometry: str) -> int:
+    """Inliers beyond the geometric model's minimal sample (0 when not more)."""
+    return max(0, int(inliers) - MINIMAL_SAMPLE[geometry])
 
 
 @dataclass(frozen=True)
@@ -158,7 +170,10 @@ class SelectiveVerifier:
         exclude: Callable[[np.ndarray], np.ndarray] | None = None,
         batched: bool = False,
     ) -> tuple[list[int], list[int], int]:
-        """Per candidate: largest inliers with its views, that pair's matches; pairs matched."""
+        """Per candidate: largest excess inliers with its views, that pair's matches; pairs.
+
+        Excess inliers (:func:`excess_inliers`) discount the matches any model fits.
+        """
         geo = self.cal.geometry
         per: list[np.ndarray] = []
         feats: list[Features] = []
@@ -176,11 +191,14 @@ class SelectiveVerifier:
             res = [self.matcher.match(query, f, g) for f, g in zip(feats, geoms, strict=True)]
         inl, mat, j = [], [], 0
         for rows in per:
-            part = res[j : j + len(rows)]
+            part = [
+                (excess_inliers(p.inliers, g), p.matches)
+                for p, g in zip(res[j : j + len(rows)], geoms[j : j + len(rows)], strict=True)
+            ]
             j += len(rows)
-            best = max(part, key=lambda p: (p.inliers, p.matches)) if part else None
-            inl.append(int(best.inliers) if best else 0)
-            mat.append(int(best.matches) if best else 0)
+            best = max(part) if part else (0, 0)
+            inl.append(int(best[0]))
+            mat.append(int(best[1]))
         return inl, mat, len(feats)
 
     def answer(
