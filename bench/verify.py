@@ -4,7 +4,7 @@ Usage:
     python bench/verify.py --work WORK_DIR --scratch DIR [--homes home-0,home-1]
         [--memories effnet-lite0,...] [--per-instance K] [--view-mode diverse|cosine]
         [--geometry auto|fundamental|homography] [--size PX] [--views V] [--top N]
-        [--batched] [--verify-all] [--max-probes P]
+        [--batched] [--matching lightglue|mnn] [--verify-all] [--max-probes P]
         [--feature-cache DIR] [--json OUT.json]
 
 ``WORK_DIR`` is a ``simview demo`` / ``evaluate`` work directory (``home-*/memory/<name>/``,
@@ -84,6 +84,7 @@ def run_memory(home: Path, name: str, args: argparse.Namespace) -> dict:
         size=args.size,
         batched=args.batched,
         max_probes=args.max_probes,
+        matching=args.matching,
     )
     from simview.verify.keypoints import KeypointMatcher
 
@@ -162,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--views", type=int, default=3)
     ap.add_argument("--top", type=int, default=3)
     ap.add_argument("--batched", action="store_true")
+    ap.add_argument("--matching", default="mnn", choices=("lightglue", "mnn"))
     ap.add_argument("--max-probes", type=int, default=120, help="held-out views to calibrate on")
     ap.add_argument("--verify-all", action="store_true", help="also verify every query")
     ap.add_argument(

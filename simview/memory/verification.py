@@ -66,6 +66,10 @@ class PrepareConfig:
         size: keypoint image long side (0: the crops' own resolution).
         max_keypoints: most keypoints per image.
         batched: match a query's pairs in one batched LightGlue call.
+        matching: ``"mnn"`` (default: mutual nearest descriptors, see
+            :class:`~simview.verify.keypoints.KeypointConfig`) or ``"lightglue"``. On the demo
+            home the two gave the same calibrated accuracy on held-out views, and MNN is an
+            order of magnitude cheaper on this CPU (docs/verify.md).
     """
 
     top_n: int = 3
@@ -78,6 +82,7 @@ class PrepareConfig:
     size: int = 192
     max_keypoints: int = 512
     batched: bool = False
+    matching: str = "mnn"
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one line."""
@@ -94,7 +99,9 @@ class PrepareConfig:
 
     def keypoint_config(self) -> KeypointConfig:
         """The matcher settings."""
-        return KeypointConfig(size=self.size, max_keypoints=self.max_keypoints)
+        return KeypointConfig(
+            size=self.size, max_keypoints=self.max_keypoints, matching=self.matching
+        )
 
 
 @dataclass(frozen=True)

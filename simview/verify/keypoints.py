@@ -55,6 +55,7 @@ FEATURE_WEIGHTS = {
     "disk": ("disk-depth-save.pth", "disk_lightglue.pth"),
 }
 GEOMETRIES = ("fundamental", "homography")
+MATCHINGS = ("lightglue", "mnn")
 #: With ``size = 0`` (native resolution) images with a longer side than this are shrunk to it.
 NATIVE_MAX_SIDE = 640
 
@@ -80,6 +81,10 @@ class KeypointConfig:
         padding_margin: keypoints within this many pixels of pure-black padding are dropped
             (negative: keep them).
         device: torch device (``"cpu"``, ``"cuda"``).
+        matching: ``"lightglue"`` (default) or ``"mnn"``: mutual nearest neighbours of the
+            descriptors with cosine ≥ ``mnn_min_similarity`` (no network; a few microseconds a
+            pair instead of LightGlue's tens of milliseconds on this CPU).
+        mnn_min_similarity: descriptor cosine a mutual-nearest-neighbour match needs.
         threads: torch CPU threads while extracting / matching (restored after each call;
             0 = leave torch's setting). One thread is the default: on a shared 2-core CPU the
             small LightGlue / ALIKED kernels ran 10-50x slower with 2 threads (docs/benchmarks).
@@ -97,6 +102,8 @@ class KeypointConfig:
     min_matches: int = 8
     padding_margin: int = 4
     device: str = "cpu"
+    matching: str = "lightglue"
+    mnn_min_similarity: float = 0.8
     threads: int = 1
 
     def __post_init__(self) -> None:
@@ -120,6 +127,10 @@ class KeypointConfig:
             raise SimViewError(f"ransac_threshold must be > 0 px, got {self.ransac_threshold}")
         if self.min_matches < 8 and self.geometry == "fundamental":
             raise SimViewError("min_matches must be >= 8 for a fundamental-matrix check")
+        if self.matching not in MATCHINGS:
+            raise SimViewError(
+                f"matching must be one of {', '.join(MATCHINGS)}, got {self.matching!r}"
+            )
         if self.min_matches < 4:
             raise SimViewError("min_matches must be >= 4")
 
@@ -218,6 +229,24 @@ def geometric_inliers(
         log.debug("geometric check failed: %s", e)
         return 0
     return 0 if mask is None else int(np.count_nonzero(mask))
+
+
+def mutual_nearest(d0: np.ndarray, d1: np.ndarray, min_similarity: float) -> np.ndarray:
+    """(S, 2) int64 index pairs that are each other's nearest descriptor, cosine ≥ the bound.
+
+    Args:
+        d0: (M, D) unit descriptors.
+        d1: (N, D) unit descriptors.
+        min_similarity: least cosine of a kept pair.
+    """
+    if len(d0) == 0 or len(d1) == 0:
+        return np.zeros((0, 2), np.int64)
+    sim = np.asarray(d0, np.float32) @ np.asarray(d1, np.float32).T
+    j = sim.argmax(1)
+    i = sim.argmax(0)
+    a = np.arange(len(d0))
+    keep = (i[j] == a) & (sim[a, j] >= min_similarity)
+    return np.stack([a[keep], j[keep]], 1).astype(np.int64)
 
 
 def load_rgb(image: ImageLike) -> np.ndarray:
@@ -426,6 +455,18 @@ class KeypointMatcher:
         self.stats.pairs += 1
         if len(f0) < self.cfg.min_matches or len(f1) < self.cfg.min_matches:
             return PairResult(0, 0)
+        if self.cfg.matching == "mnn":
+            t0 = time.perf_counter()
+            m = mutual_nearest(f0.descriptors, f1.descriptors, self.cfg.mnn_min_similarity)
+            t1 = time.perf_counter()
+            self.stats.match_s += t1 - t0
+            if len(m) == 0:
+                return PairResult(0, 0)
+            inl = geometric_inliers(
+                f0.keypoints[m[:, 0]], f1.keypoints[m[:, 1]], self.cfg, geometry
+            )
+            self.stats.ransac_s += time.perf_counter() - t1
+            return PairResult(int(len(m)), inl)
         self._build()
         t0 = time.perf_counter()
 
@@ -484,6 +525,9 @@ class KeypointMatcher:
         ]
         if not live:
             return out
+        if self.cfg.matching == "mnn":
+            self.stats.pairs -= len(views)  # counted again by match()
+            return [self.match(query, v, g) for v, g in zip(views, geometries, strict=True)]
         self._build()
         t0 = time.perf_counter()
         with _Threads(self.cfg.threads):
