@@ -29,6 +29,8 @@ class RecordingMatcher:
         self.seen: list[str] = []
 
     def features(self, image):
+        if isinstance(image, np.ndarray):  # a query's pixels
+            return Features(np.zeros((20, 2), np.float32), np.zeros((20, 4), np.float32), (0, 1))
         self.seen.append(str(image))
         tag = self.inst[str(image)]
         return Features(np.zeros((20, 2), np.float32), np.zeros((20, 4), np.float32), (tag, 1))
@@ -135,3 +137,27 @@ def test_cached_keypoints_equal_fresh_ones(tiny_obs, tmp_path, fake_models):
         np.testing.assert_array_equal(f.keypoints, g.keypoints)
         np.testing.assert_array_equal(f.descriptors, g.descriptors)
         assert f.image_size == g.image_size
+
+
+def test_answer_queries_verifies_only_unsure_queries(memory):
+    from dataclasses import replace
+
+    from simview.memory.query import answer_queries
+
+    mem, _ = memory
+    m = RecordingMatcher(mem)
+    prep = prepare_verification(mem, CFG, m)
+    from simview.verify.selective import SelectiveVerifier
+
+    imgs = [str(c) for c in mem.crop[:6]]
+    plain = answer_queries(mem, imgs, encoder=FakeEncoder(), n_instances=3)
+    never = SelectiveVerifier(mem, replace(prep.calibration, threshold=0.0), prep.views, m)
+    m.seen.clear()
+    got = answer_queries(mem, imgs, encoder=FakeEncoder(), n_instances=3, selective=never)
+    ids = lambda answers: [[r.instance_id for r in a.ranking.instances] for a in answers]  # noqa: E731
+    assert ids(got) == ids(plain)
+    assert not any(a.verified for a in got) and not m.seen  # nothing was matched
+    always = SelectiveVerifier(mem, replace(prep.calibration, threshold=2.0), prep.views, m)
+    got = answer_queries(mem, imgs, encoder=FakeEncoder(), n_instances=3, selective=always)
+    assert all(a.verified for a in got)
+    assert all(len(a.ranking.instances) == 3 for a in got)
