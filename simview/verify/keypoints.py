@@ -231,17 +231,21 @@ def geometric_inliers(
     return 0 if mask is None else int(np.count_nonzero(mask))
 
 
-def mutual_nearest(d0: np.ndarray, d1: np.ndarray, min_similarity: float) -> np.ndarray:
+def mutual_nearest(
+    d0: np.ndarray, d1: np.ndarray, min_similarity: float, sim: np.ndarray | None = None
+) -> np.ndarray:
     """(S, 2) int64 index pairs that are each other's nearest descriptor, cosine ≥ the bound.
 
     Args:
         d0: (M, D) unit descriptors.
         d1: (N, D) unit descriptors.
         min_similarity: least cosine of a kept pair.
+        sim: (M, N) ``d0 @ d1.T`` when already computed.
     """
     if len(d0) == 0 or len(d1) == 0:
         return np.zeros((0, 2), np.int64)
-    sim = np.asarray(d0, np.float32) @ np.asarray(d1, np.float32).T
+    if sim is None:
+        sim = np.asarray(d0, np.float32) @ np.asarray(d1, np.float32).T
     j = sim.argmax(1)
     i = sim.argmax(0)
     a = np.arange(len(d0))
@@ -456,8 +460,16 @@ class KeypointMatcher:
         if len(f0) < self.cfg.min_matches or len(f1) < self.cfg.min_matches:
             return PairResult(0, 0)
         if self.cfg.matching == "mnn":
+            import torch
+
             t0 = time.perf_counter()
-            m = mutual_nearest(f0.descriptors, f1.descriptors, self.cfg.mnn_min_similarity)
+            # torch with cfg.threads: NumPy's multi-threaded BLAS was 25x slower on this shared
+            # CPU for these (100 x 128) products (6 ms vs 0.25 ms a pair)
+            with _Threads(self.cfg.threads):
+                sim = torch.from_numpy(f0.descriptors) @ torch.from_numpy(f1.descriptors).T
+            m = mutual_nearest(
+                f0.descriptors, f1.descriptors, self.cfg.mnn_min_similarity, sim.numpy()
+            )
             t1 = time.perf_counter()
             self.stats.match_s += t1 - t0
             if len(m) == 0:
