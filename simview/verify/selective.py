@@ -123,6 +123,10 @@ class SelectiveAnswer:
 class SelectiveVerifier:
     """Calibrated, selective keypoint verification over one memory.
 
+    A verified answer is a :class:`~simview.verify.rerank.VerifiedRanking` whose instances'
+    ``inliers`` are the excess inliers of their best pair (-1: not verified) and ``score`` the
+    calibrated s.
+
     Args:
         memory: the memory (its vectors, crops, segments and instance categories).
         calibration: the memory's fitted :class:`~simview.verify.calibrate.VerifyCalibration`.
