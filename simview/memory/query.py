@@ -6,7 +6,9 @@ The encoder is rebuilt from the memory's header (``encoder_spec`` and ``weights`
 is always embedded like the stored crops, and a rebuilt encoder whose weights hash differs is
 refused. With ``verify`` the global ranking is
 re-ranked by keypoint verification (:func:`simview.verify.rerank.verify_rankings`: ALIKED +
-LightGlue + RANSAC on the top-N instances' best M crops, score' = cos + λ·min(inliers, cap)/cap).
+LightGlue + RANSAC on the top-N instances' best M crops, score' = cos + λ·min(inliers, cap)/cap);
+with ``selective`` only unsure queries are re-ranked, by the memory's own calibration
+(:mod:`simview.verify.selective`).
 
 Whole photos: with ``crop="auto"`` (or ``"given"`` and a box per image) the photo is cut into
 regions and each instance scored by its best region (:mod:`simview.memory.photo`); the winning
@@ -37,6 +39,7 @@ if TYPE_CHECKING:
     from simview.models import Encoder
     from simview.verify.keypoints import Matcher
     from simview.verify.rerank import VerifiedRanking, VerifyConfig
+    from simview.verify.selective import SelectiveVerifier
 
 log = logging.getLogger(__name__)
 
@@ -129,6 +132,7 @@ def answer_queries(
     matcher: Matcher | None = None,
     crop: str = "full",
     boxes: Sequence[tuple[int, int, int, int] | None] | None = None,
+    selective: SelectiveVerifier | None = None,
 ) -> list[QueryAnswer]:
     """Retrieve the instance for each query image.
 
@@ -151,6 +155,10 @@ def answer_queries(
         crop: ``"full"`` (embed each image as given), ``"auto"`` (whole photo: best of the
             candidate regions) or ``"given"`` (the box of ``boxes``).
         boxes: one box (x0, y0, x1, y1) or None per image, for ``crop="given"``.
+        selective: calibrated selective verification of the memory
+            (:func:`simview.memory.verification.load_verifier`): each query is re-ranked only
+            when its calibrated confidence is below the memory's threshold (then ``verify`` is
+            not used).
 
     Returns:
         One answer per image, in order.
@@ -174,6 +182,8 @@ def answer_queries(
     n_take = n_instances
     if verify is not None and n_instances is not None:
         n_take = max(n_instances, verify.top_n)
+    if selective is not None and n_instances is not None:
+        n_take = max(n_instances, selective.cal.top_n, 2)
     regions: list[tuple[int, int, int, int] | None] = [None] * len(paths)
     rankings: Sequence[Ranking | VerifiedRanking]
     if crop == "full" and boxes is None:
@@ -195,7 +205,16 @@ def answer_queries(
         regions = [ph.region for ph in photos]
     per = (time.perf_counter() - t0) / max(len(paths), 1)
     seconds = [per] * len(paths)
-    if verify is not None:
+    if selective is not None:
+        sel = [selective.answer(rgb, q[b], rankings[b]) for b, (_, rgb) in enumerate(decoded)]
+        seconds = [per + a.seconds for a in sel]
+        rankings = [
+            replace(a.ranking, instances=a.ranking.instances[:n_instances])
+            if n_instances is not None
+            else a.ranking
+            for a in sel
+        ]
+    elif verify is not None:
         from simview.verify.rerank import verify_rankings
 
         ver = verify_rankings(memory, [str(p) for p in paths], q, rankings, verify, matcher)

@@ -37,6 +37,7 @@ if TYPE_CHECKING:
     from simview.models import Encoder
     from simview.verify.keypoints import Matcher
     from simview.verify.rerank import VerifyConfig
+    from simview.verify.selective import SelectiveVerifier
 
 Vec3 = tuple[float, float, float]
 
@@ -221,6 +222,7 @@ def locate(
     matcher: Matcher | None = None,
     crop: str = "full",
     boxes: Sequence[tuple[int, int, int, int] | None] | None = None,
+    selective: SelectiveVerifier | None = None,
 ) -> list[Found]:
     """Retrieve the instance each image shows and place its navigation goal.
 
@@ -238,6 +240,7 @@ def locate(
         matcher: the keypoint matcher for ``verify``.
         crop: ``"full"``, ``"auto"`` or ``"given"`` (see ``answer_queries``).
         boxes: one box or None per image for ``crop="given"``.
+        selective: calibrated selective verification (see ``answer_queries``).
 
     Returns:
         One :class:`Found` per image, in order.
@@ -259,6 +262,7 @@ def locate(
         matcher=matcher,
         crop=crop,
         boxes=boxes,
+        selective=selective,
     )
     cal = memory.calibration
     cached: dict[int, Vec3 | None] = {}
