@@ -52,7 +52,11 @@ class FusionConfig:
         voxel: voxel edge in metres (the map's resolution).
         trunc_voxels: truncation distance of the signed distance, in voxels.
         max_depth: sensor readings beyond this many metres are ignored.
-        stride: fuse every ``stride``-th frame (1 = all).
+        stride: consider every ``stride``-th frame (1 = all).
+        keyframe_distance: metres; a frame is skipped when an already fused frame stood within
+            this distance and looked within ``keyframe_angle`` of its direction (it adds little
+            but time); 0 fuses every frame.
+        keyframe_angle: degrees, see ``keyframe_distance``.
         frames: how the frames directory is read (pose convention, world up axis, depth scale).
     """
 
@@ -60,6 +64,8 @@ class FusionConfig:
     trunc_voxels: float = 4.0
     max_depth: float = 4.0
     stride: int = 1
+    keyframe_distance: float = 0.55
+    keyframe_angle: float = 20.0
     frames: FramesConfig = field(default_factory=FramesConfig)
 
     def __post_init__(self) -> None:
@@ -68,6 +74,8 @@ class FusionConfig:
         validate.in_range(self.trunc_voxels, "trunc_voxels", 1.0, 20.0)
         validate.positive(self.max_depth, "--max-depth (metres)")
         validate.integer(self.stride, "--stride", min_value=1)
+        validate.non_negative(self.keyframe_distance, "--keyframe-distance (metres)")
+        validate.in_range(self.keyframe_angle, "--keyframe-angle", 0.0, 180.0, unit="degrees")
 
 
 @dataclass(frozen=True)
@@ -79,6 +87,7 @@ class FusedMesh:
         faces: (F, 3) int64 vertex indices.
         colors: (V, 3) uint8 vertex colours.
         frames: frames fused.
+        frames_given: frames in the directory.
         seconds: wall time of the integration (reading images included).
         extract_seconds: wall time of the mesh extraction.
     """
@@ -87,6 +96,7 @@ class FusedMesh:
     faces: np.ndarray
     colors: np.ndarray
     frames: int
+    frames_given: int
     seconds: float
     extract_seconds: float
 
@@ -105,6 +115,33 @@ def extrinsic(matrix: np.ndarray) -> np.ndarray:
     cv = matrix.astype(np.float64).copy()
     cv[:3, :3] = cv[:3, :3] @ CV_TO_GL
     return np.linalg.inv(cv)
+
+
+def keyframes(frames: list[FramePose], distance: float, angle_deg: float) -> list[FramePose]:
+    """The frames to fuse, greedily in order: skip one close in position and view to a kept one.
+
+    Args:
+        frames: candidate frames (SimView poses; the camera looks along −z).
+        distance: metres; 0 keeps every frame.
+        angle_deg: degrees between viewing directions.
+
+    Returns:
+        The kept frames, in order.
+    """
+    if distance <= 0 or not frames:
+        return list(frames)
+    pos = np.array([f.matrix[:3, 3] for f in frames])
+    fwd = np.array([-f.matrix[:3, 2] for f in frames])
+    cos_max = float(np.cos(np.radians(angle_deg)))
+    kept: list[int] = []
+    for i in range(len(frames)):
+        if kept:
+            k = np.asarray(kept)
+            near = np.linalg.norm(pos[k] - pos[i], axis=1) < distance
+            if np.any(near & (fwd[k] @ fwd[i] > cos_max)):
+                continue
+        kept.append(i)
+    return [frames[i] for i in kept]
 
 
 def _depth_path(root: Path, fr: FramePose) -> Path:
@@ -189,7 +226,7 @@ def fuse_frames(frames_dir: str | Path, cfg: FusionConfig | None = None) -> Fuse
     check_inputs(frames, k, None, root / "depth")
     scale = cfg.frames.depth_scale
     check_depth_unit(root, frames, k, scale)
-    used = frames[:: cfg.stride]
+    used = keyframes(frames[:: cfg.stride], cfg.keyframe_distance, cfg.keyframe_angle)
     integ = o3d.pipelines.integration
     volume = integ.ScalableTSDFVolume(
         voxel_length=cfg.voxel,
@@ -228,7 +265,9 @@ def fuse_frames(frames_dir: str | Path, cfg: FusionConfig | None = None) -> Fuse
         "fused %d frames in %.1f s (%.1f frames/s): %d vertices, %d triangles",
         len(used), t_fuse, len(used) / max(t_fuse, 1e-9), len(verts), len(faces),
     )  # fmt: skip
-    return FusedMesh(verts, faces, colors, len(used), t_fuse, t_extract)
+    return FusedMesh(verts, faces, colors, len(used), len(frames), t_fuse, t_extract)
 
 
-__all__ = ["FusedMesh", "FusionConfig", "check_depth_unit", "extrinsic", "fuse_frames"]
+__all__ = [
+    "FusedMesh", "FusionConfig", "check_depth_unit", "extrinsic", "fuse_frames", "keyframes",
+]  # fmt: skip
