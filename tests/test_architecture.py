@@ -32,6 +32,7 @@ LAYERS = {
     "data": 4,
     "verify": 4,
     "train": 5,
+    "mapping": 5,  # reads recorded frames through data (4), writes scenes (1); eval (8) uses it
     "memory": 6,
     "nav": 7,
     "eval": 8,

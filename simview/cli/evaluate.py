@@ -197,7 +197,17 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         cfg = paper_config(**o) if args.paper else EvalConfig().replace(**o)
     except TypeError as e:  # pragma: no cover - a programming error in the mapping above
         raise SimViewError(f"bad settings: {e}") from None
-    outcome = evaluate(args.homes, args.out, cfg, overwrite=args.overwrite, progress=_say)
+    built = None
+    if args.map == "built":
+        from simview.eval.built import BuiltMapSettings
+        from simview.validate import in_range, non_negative
+
+        in_range(args.voxel, "--voxel", 0.002, 0.5, unit="metres")
+        non_negative(args.depth_noise, "--depth-noise")
+        built = BuiltMapSettings(voxel=args.voxel, depth_noise=args.depth_noise)
+    outcome = evaluate(
+        args.homes, args.out, cfg, overwrite=args.overwrite, progress=_say, built_map=built
+    )
     _print_outcome(outcome, t0)
     return 0
 
@@ -273,6 +283,22 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         action="store_true",
         help="the paper's settings: full exploration, 100 epochs, one fine-tune per trial, "
         "ARI of presets a-d (hours on a CPU)",
+    )
+    p.add_argument(
+        "--map",
+        choices=("gt", "built"),
+        default="gt",
+        help="built: also build each home's map from its own RGB-D frames and score every "
+        "method on it beside the ground-truth map (docs/mapping.md); default gt",
+    )
+    p.add_argument(
+        "--voxel", type=float, default=0.03, help="with --map built: TSDF voxel in metres (0.03)"
+    )
+    p.add_argument(
+        "--depth-noise",
+        type=float,
+        default=0.0,
+        help="with --map built: scale of the recorded depth's noise model (0 = exact; 1 = Kinect)",
     )
     _add_settings(p)
     p.set_defaults(func=_cmd_evaluate)

@@ -27,6 +27,7 @@ MODULES = (
     "train",
     "evaluate",
     "data",
+    "mapping",
     "nav",
     "serve",
 )

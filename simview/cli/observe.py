@@ -12,6 +12,7 @@ from simview.io import check_output
 # Stage modules are imported inside the commands so that `simview --help` stays fast.
 if TYPE_CHECKING:
     from simview.observe.crops import CropConfig
+    from simview.observe.explore import ExploreConfig
     from simview.observe.freespace import FreeSpaceConfig
     from simview.scene.types import Scene
 
@@ -104,6 +105,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--max-points", type=int, default=None, help="visit a seeded random subset of N points"
     )
+    p.add_argument(
+        "--frames-only",
+        action="store_true",
+        help="record posed RGB-D frames (rgb/, 16-bit depth/ in mm, poses.json, intrinsics.json) "
+        "instead of crops: the input of simview map and observe-frames",
+    )
+    p.add_argument(
+        "--depth-noise",
+        type=float,
+        default=0.0,
+        help="with --frames-only: scale of the seeded depth noise (1 = Kinect v1; default 0)",
+    )
     p.set_defaults(func=_explore)
 
     q = sub.add_parser(
@@ -163,6 +176,8 @@ def _explore(args: argparse.Namespace) -> int:
         free_space=fs_cfg,
         crops=crop_cfg,
     )
+    if args.frames_only:
+        return _record(args, cfg)
     # Fail fast, before loading the scene (nothing is created: the run is staged beside --out).
     check_output(args.out, overwrite=args.overwrite, marker=OBS_TABLE, owned=RUN_ENTRIES)
     scene, scene_dir = load_scene_spec(args.scene)
@@ -176,6 +191,22 @@ def _explore(args: argparse.Namespace) -> int:
     )
     print(res.line())
     _print_floors(res.summary)
+    return 0
+
+
+def _record(args: argparse.Namespace, cfg: ExploreConfig) -> int:
+    from simview.observe.record import FRAME_ENTRIES, DepthNoise, record_frames
+
+    noise = DepthNoise(scale=args.depth_noise) if args.depth_noise else None
+    check_output(args.out, overwrite=args.overwrite, marker="poses.json", owned=FRAME_ENTRIES)
+    scene, scene_dir = load_scene_spec(args.scene)
+    doc = record_frames(
+        scene, args.out, cfg, noise=noise, scene_dir=scene_dir, overwrite=args.overwrite
+    )
+    print(
+        f"recorded {doc['frames']} RGB-D frames at {doc['points']} points in {doc['seconds']} s "
+        f"-> {args.out}"
+    )
     return 0
 
 

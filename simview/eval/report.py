@@ -53,12 +53,14 @@ from simview.io import atomic_write
 __all__ = [
     "RESULTS_FORMAT",
     "Table",
+    "built_map_table",
     "fmt_mean_std",
     "markdown_tables",
     "methods_table",
     "navigation_table",
     "read_results",
     "render_html",
+    "segmentation_table",
     "tables",
     "verification_table",
     "write_report",
@@ -298,6 +300,77 @@ def ari_table(results: dict[str, Any]) -> Table | None:
     )
 
 
+def built_map_table(results: dict[str, Any]) -> Table | None:
+    """Each method's mAP and top-1 on the ground-truth map and on the built map (or None)."""
+    bm = results.get("built_map")
+    if not bm:
+        return None
+    gt_rows = {m["method"]: m for m in results["methods"] if m.get("status", "ok") == "ok"}
+    rows = []
+    for r in bm["methods"]:
+        gt = gt_rows.get(r["method"], {})
+        for label, m in (("ground-truth map", gt), ("built map", r)):
+            avg = m.get("average") if m else None
+            rows.append(
+                (
+                    str(r["method"]),
+                    label,
+                    fmt_mean_std(avg["map"]) if avg else DASH,
+                    fmt_mean_std(avg["top1"]) if avg else DASH,
+                )
+            )
+    nav = bm.get("navigation") or {}
+    return Table(
+        key="built_map",
+        title="Built map — retrieval on the map built from the robot's own RGB-D frames, "
+        "beside the ground-truth map (average over homes, mean ± std over trials)",
+        header=("Method", "Map", "mAP", "top-1"),
+        rows=tuple(rows),
+        note="Built map: TSDF fusion of the exploration's RGB-D frames, class-agnostic "
+        "segmentation (docs/mapping.md); a query is right when its top-1 built instance is "
+        "matched to the query's ground-truth instance. Same queries and trials as the "
+        "ground-truth rows." + (f" {nav['note']}" if nav.get("note") else ""),
+    )
+
+
+def segmentation_table(results: dict[str, Any]) -> Table | None:
+    """Segmentation quality of the built maps per home (None: no built map)."""
+    bm = results.get("built_map")
+    if not bm:
+        return None
+    rows = []
+    for h in bm["homes"]:
+        s = bm["segmentation"][h]
+        mp = bm["maps"][h]
+        cats = mp.get("instances_per_category") or {}
+        rows.append(
+            (
+                h,
+                str(cats.get("object", 0)),
+                str(s["goal_instances"]),
+                f"{s['mean_best_iou']:.3f}" if s["mean_best_iou"] is not None else DASH,
+                str(s["over_segmented"]),
+                str(s["under_segmented"]),
+                str(s["missed"]),
+                f"{mp['frames_fused']}/{mp['frames']}",
+                f"{mp['fusion_frames_per_s']:.1f}",
+                f"{mp['segment_seconds']:.0f}",
+            )
+        )
+    return Table(
+        key="built_map_segmentation",
+        title="Built map — segmentation quality per home (goal instances)",
+        header=("Home", "built objects", "goal instances", "mean best IoU", "over-seg.",
+                "under-seg.", "missed", "frames fused", "fusion frames/s", "segment s"),
+        rows=tuple(rows),
+        note="Each built face takes the ground-truth instance of the nearest ground-truth "
+        "surface point (within 6 cm). Best IoU over the built surface; over-segmented: more "
+        "than one built object matched to the instance; under-segmented: the built instance "
+        "holding most of it lies more than 25% on other instances; missed: no built instance "
+        "matched to it.",
+    )  # fmt: skip
+
+
 def tables(results: dict[str, Any]) -> list[Table]:
     """Every table of the report, in order."""
     out = [
@@ -327,6 +400,7 @@ def tables(results: dict[str, Any]) -> list[Table]:
     tn = navigation_table(results)
     if tn is not None:
         out.append(tn)
+    out += [t for t in (built_map_table(results), segmentation_table(results)) if t is not None]
     return out
 
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from simview.errors import SimViewError
 from simview.eval import stages
+from simview.eval.built import BuiltHome, BuiltMapSettings, built_results, evaluate_built
 from simview.eval.cache import file_fingerprint, safe_name
 from simview.eval.config import KEYPOINT_LABEL, EvalConfig
 from simview.eval.homes import HomeSource, check_out_dir, resolve_homes
@@ -91,6 +92,7 @@ def evaluate(
     progress: Progress | None = None,
     timings: Timings | None = None,
     extra_settings: dict[str, Any] | None = None,
+    built_map: BuiltMapSettings | None = None,
 ) -> EvalOutcome:
     """Run the paper's evaluation on ``homes`` and write the report into ``out_dir``.
 
@@ -103,6 +105,8 @@ def evaluate(
         progress: called with one line per stage (the CLI prints them).
         timings: an existing timer to add to (the demo's, which also timed generation).
         extra_settings: more settings to record in ``results.json`` (the demo's seeds).
+        built_map: also build each home's map from its own RGB-D frames and score every method
+            on it (:mod:`simview.eval.built`; ``results.json`` ``built_map``); None: not.
 
     Raises:
         SimViewError: bad homes, encoders listed twice or unknown, an existing report directory
@@ -119,18 +123,23 @@ def evaluate(
     n_plans = plan_nav_methods(cfg, run_plans)
     cache = StageCache(out / "work", timings or Timings(), progress)
     scores: list[HomeScores] = []
+    built: list[BuiltHome] = []
     figures: dict[str, dict[str, str]] = {}
     try:
         for i, home in enumerate(sources):
             s, f = _evaluate_home(home, cache, cfg, run_plans, v_plans, n_plans, out, first=i == 0)
             scores.append(s)
             figures.update(f)
+            if built_map is not None:
+                built.append(evaluate_built(home, cache, cfg, built_map, run_plans))
     finally:
         _write_timings(out, cache.timings, cfg)
     per_stage = cache.timings.per_stage()
     results = build_results(
         cfg, sources, plans, v_plans, n_plans, scores, figures, per_stage, extra_settings
     ).to_json()
+    if built_map is not None:
+        results["built_map"] = built_results(built, run_plans, built_map)
     credits = _credits(sources)
     if credits:
         results["credits"] = credits

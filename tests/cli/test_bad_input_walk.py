@@ -47,6 +47,7 @@ CASES: dict[str, list[str]] = {
     "import miro": ["import", "miro", "{bad}", "--out", "{out}"],
     "import objectpi": ["import", "objectpi", "{bad}", "--out", "{out}"],
     "observe-frames": ["observe-frames", "{bad}", "--scene", "{bad}", "--out", "{out}"],
+    "map": ["map", "{bad}", "--out", "{out}"],
     "episodes": ["episodes", "{bad}", "--out", "{out}"],
     "navigate": ["navigate", "{bad}", "--episodes", "{bad}", "--out", "{out}"],
     "serve": ["serve", "{bad}", "--port", "0", "--token-file", "{out}"],
