@@ -91,7 +91,9 @@ def _peaks(y: np.ndarray, a: np.ndarray, bin_m: float, min_area: float) -> list[
     lo = float(y.min())
     idx = np.floor((y - lo) / bin_m).astype(np.int64)
     hist = np.bincount(idx, weights=a)
-    win = np.convolve(hist, np.ones(3), mode="same")
+    win = hist.copy()
+    win[1:] += hist[:-1]
+    win[:-1] += hist[1:]
     out = []
     for i in np.flatnonzero(win >= min_area):
         left = win[i - 1] if i > 0 else -1.0
