@@ -17,10 +17,13 @@
   out: a picture hung on the wall is within a voxel of it. A rejected plane's inliers are set
   aside so the search moves on; it stops after ``max_walls`` walls or ``max_rejects`` rejections
   in a row.
+- **Creases**: each plane then takes the remaining faces within its distance that connect to it
+  (the rounded strip where a wall meets the floor or another wall).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -183,8 +186,35 @@ def wall_planes(
     return walls
 
 
+def absorb_creases(
+    g: FaceGraph, planes: list[Plane], voxel: float, cfg: PlaneConfig
+) -> list[Plane]:
+    """Each plane also takes the free faces within its distance that connect to it.
+
+    Marching cubes rounds the crease where a wall meets the floor (or another wall) into a strip
+    of faces whose normals are neither; left alone they would become one long thin "object".
+    """
+    taken = np.zeros(len(g.faces), bool)
+    for p in planes:
+        taken[p.faces] = True
+    tol = cfg.plane_voxels * voxel
+    out = []
+    for p in planes:
+        dist = np.abs(g.centroids @ np.asarray(p.normal) + p.offset)
+        near = ~taken & (dist <= tol)
+        mine = np.zeros(len(g.faces), bool)
+        mine[p.faces] = True
+        comp = g.components(near | mine)
+        keep = np.unique(comp[p.faces])
+        extra = np.flatnonzero(near & np.isin(comp, keep))
+        taken[extra] = True
+        faces = np.concatenate([p.faces, extra])
+        out.append(dataclasses.replace(p, faces=faces, area=float(g.areas[faces].sum())))
+    return out
+
+
 def structural_planes(g: FaceGraph, voxel: float, cfg: PlaneConfig | None = None) -> list[Plane]:
-    """Floors, ceilings, then walls; each face in at most one plane.
+    """Floors, ceilings, then walls (then their creases); each face in at most one plane.
 
     Args:
         g: the mesh's face graph (metres, y up).
@@ -197,7 +227,10 @@ def structural_planes(g: FaceGraph, voxel: float, cfg: PlaneConfig | None = None
     for p in planes:
         taken[p.faces] = True
     ceilings = [p.offset for p in planes if p.kind == "ceiling"]  # y = offset
-    return planes + wall_planes(g, taken, voxel, cfg, ceilings)
+    return absorb_creases(g, planes + wall_planes(g, taken, voxel, cfg, ceilings), voxel, cfg)
 
 
-__all__ = ["Plane", "PlaneConfig", "horizontal_planes", "structural_planes", "wall_planes"]
+__all__ = [
+    "Plane", "PlaneConfig", "absorb_creases", "horizontal_planes", "structural_planes",
+    "wall_planes",
+]  # fmt: skip
