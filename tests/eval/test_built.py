@@ -1,0 +1,51 @@
+"""The built-map evaluation's scoring and tables (no fusion here: tests/mapping has that)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simview.eval.built import to_ground_truth
+from simview.eval.report import built_map_table, markdown_tables, segmentation_table
+from simview.eval.scoring import PoolRanking
+from simview.mapping.match import MapMatch
+
+
+def test_rankings_become_ground_truth_ids() -> None:
+    m = MapMatch({10: 3, 11: 3, 12: 0, 13: 7}, {}, ())
+    rk = PoolRanking(np.array([[10, 13, -1], [12, 99, 11]]), np.full((2, 3), "", object))
+    out = to_ground_truth(rk, m)
+    assert out.ids.tolist() == [[3, 7, -1], [0, 0, 3]]  # unmatched -> 0 (never a query's id)
+    assert out.crops is rk.crops
+
+
+def _stat(v: float) -> dict:
+    return {k: {"mean": v, "std": 0.01, "values": [v]} for k in ("map", "top1")}
+
+
+def test_built_map_tables_sit_beside_the_ground_truth_rows() -> None:
+    results = {
+        "homes": ["h0"],
+        "settings": {"trials": 1},
+        "methods": [{"method": "SimView", "status": "ok", "per_home": {"h0": _stat(0.8)},
+                     "average": _stat(0.8)}],
+        "built_map": {
+            "homes": ["h0"],
+            "methods": [{"method": "SimView", "key": "s", "per_home": {"h0": _stat(0.5)},
+                         "average": _stat(0.5)}],
+            "segmentation": {"h0": {"goal_instances": 4, "mean_best_iou": 0.61,
+                                    "over_segmented": 2, "under_segmented": 1, "missed": 0}},
+            "maps": {"h0": {"frames": 10, "frames_fused": 8, "instances_per_category":
+                            {"object": 30}, "fusion_frames_per_s": 4.0, "segment_seconds": 12.0}},
+        },
+    }  # fmt: skip
+    t = built_map_table(results)
+    assert t is not None
+    assert t.rows == (
+        ("SimView", "ground-truth map", "0.800 ± 0.010", "0.800 ± 0.010"),
+        ("SimView", "built map", "0.500 ± 0.010", "0.500 ± 0.010"),
+    )
+    s = segmentation_table(results)
+    assert s is not None and s.rows[0][:8] == ("h0", "30", "4", "0.610", "2", "1", "0", "8/10")
+    md = markdown_tables({k: v for k, v in results.items()} | {"built_map": results["built_map"]})
+    assert "built map" in md
+    assert built_map_table({"methods": []}) is None and segmentation_table({}) is None
