@@ -34,9 +34,10 @@ from simview.data.frames import FramesConfig, observe_frames
 from simview.errors import SimViewError
 from simview.eval import stages
 from simview.eval.aggregate import average_stat, trial_stat
+from simview.eval.cache import safe_name
 from simview.eval.config import EvalConfig, ExploreSettings
 from simview.eval.homes import HomeSource
-from simview.eval.plan import MethodPlan, checkpoint_spec
+from simview.eval.plan import MethodPlan, checkpoint_spec, plan_nav_methods
 from simview.eval.pool import QueryPool, read_pool, trial_draws
 from simview.eval.scoring import MethodScores, PoolRanking, rank_pool, score_trials
 from simview.eval.stages import StageCache
@@ -45,6 +46,7 @@ from simview.mapping.build import MAP_JSON, MapConfig, build_map
 from simview.mapping.fusion import FusionConfig
 from simview.mapping.match import MapMatch, match_map
 from simview.memory.store import Memory
+from simview.nav.navigate import BuiltMap, NavConfig, run_navigation
 from simview.observe.explore import ExploreConfig
 from simview.observe.record import DepthNoise, record_frames
 from simview.scene.hm3d_io import load_scene
@@ -79,12 +81,14 @@ class BuiltHome:
         match: the built map matched to the ground truth.
         methods: method key → its retrieval scores on the built map.
         map_summary: the built map's ``map.json``.
+        nav: navigation method label → its ``simview navigate`` summary on the built map.
     """
 
     home: str
     match: MapMatch
     methods: dict[str, MethodScores]
     map_summary: dict[str, Any]
+    nav: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
 
 
 def _explore_cfg(cfg: ExploreSettings) -> ExploreConfig:
@@ -187,8 +191,13 @@ def built_home(
     run_plans: Sequence[MethodPlan],
     pool: QueryPool,
     draws: Sequence[np.ndarray],
+    ep_dir: Path | None = None,
 ) -> BuiltHome:
-    """Build the home's map, observe it, and score every method on it (module docstring)."""
+    """Build the home's map, observe it, and score every method on it (module docstring).
+
+    With ``ep_dir`` (the home's episodes), every embedding method of the navigation table also
+    navigates with its built-map memory: goal regions on the built map, success on the true one.
+    """
     frames_dir = _frames(home, cache, cfg, b)
     map_dir = _map(home, cache, frames_dir, b)
     obs_dir = _observe(home, cache, frames_dir, map_dir)
@@ -197,10 +206,12 @@ def built_home(
     gt = load_scene(home.scene_dir)
     cats = {i: ins.category for i, ins in gt.instances.items()}
     methods: dict[str, MethodScores] = {}
+    mem_of: dict[str, Path] = {}
     for p in run_plans:
         if p.kind != "simview":
             name = f"built-{p.key}"
             mem_dir = stages.register(home, cache, name, p.spec, obs_dir, pool, "register")
+            mem_of[p.key] = mem_dir
             q = stages.read_query_features(home, cache, name, pool)
             rk = to_ground_truth(rank_pool(Memory.load(mem_dir), q, cfg.ranked), match)
             methods[p.key] = MethodScores(score_trials(pool, draws, [rk], cats), 0.0)
@@ -215,11 +226,48 @@ def built_home(
             name = f"built-{p.key}-s{seed}"
             mem_dir = stages.register(home, cache, name, checkpoint_spec(ckpt), obs_dir, pool,
                                       "register-simview")  # fmt: skip
+            mem_of.setdefault(p.key, mem_dir)
             q = stages.read_query_features(home, cache, name, pool)
             rks.append(to_ground_truth(rank_pool(Memory.load(mem_dir), q, cfg.ranked), match))
         methods[p.key] = MethodScores(score_trials(pool, draws, rks, cats), 0.0)
+    nav: dict[str, dict[str, Any]] = {}
+    if ep_dir is not None:
+        for nm in plan_nav_methods(cfg, run_plans):
+            if nm.verify or nm.plan_key not in mem_of:
+                continue
+            run = _navigate(home, cache, nm.key, mem_of[nm.plan_key], ep_dir, map_dir, match)
+            nav[nm.label] = json.loads((run / "results.json").read_text())["overall"]
     summary = json.loads((map_dir / MAP_JSON).read_text())
-    return BuiltHome(home.name, match, methods, summary)
+    return BuiltHome(home.name, match, methods, summary, nav)
+
+
+def _navigate(
+    home: HomeSource,
+    cache: StageCache,
+    key: str,
+    mem_dir: Path,
+    ep_dir: Path,
+    map_dir: Path,
+    match: MapMatch,
+) -> Path:
+    """One navigation run with a built-map memory (``work/<home>/nav/built-<method>``)."""
+    ncfg = NavConfig()
+    out = cache.home_dir(home) / "nav" / f"built-{safe_name(key)}"
+
+    def run() -> None:
+        bm = BuiltMap(load_scene(map_dir), dict(match.built_to_gt))
+        run_navigation([mem_dir], [ep_dir], out, ncfg, overwrite=True, progress=cache.say,
+                       built_maps=[bm])  # fmt: skip
+
+    fp = {
+        "memory": stages._dir_fp(mem_dir, ["header.json", "vectors.npy", "observations.parquet"]),
+        "episodes": stages._dir_fp(ep_dir, ["episodes.json", "regions.npz"]),
+        "map": stages._dir_fp(map_dir, [MAP_JSON]),
+        "nav": dataclasses.asdict(ncfg),
+    }
+    stamp = out.with_name(out.name + ".stamp.json")
+    cache.run(home, "navigate-built", fp, stamp, [out / "results.json"], run)
+    return out
 
 
 def evaluate_built(
@@ -236,8 +284,19 @@ def evaluate_built(
             f"({home.path}) records none; pass its scene directory"
         )
     obs_dir = stages.explore(home, cache, cfg.explore)
-    pool = read_pool(stages.queries(home, cache, cfg.queries, obs_dir))
-    return built_home(home, cache, cfg, b, run_plans, pool, trial_draws(pool, cfg))
+    query_dir = stages.queries(home, cache, cfg.queries, obs_dir)
+    pool = read_pool(query_dir)
+    ep_dir = stages.episodes(home, cache, cfg.nav, obs_dir, query_dir) if cfg.nav.enabled else None
+    return built_home(home, cache, cfg, b, run_plans, pool, trial_draws(pool, cfg), ep_dir)
+
+
+def _pooled(per_home: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """SR and SPL over the episodes of several homes (each home's weighted by its episodes)."""
+    n = sum(int(h.get("episodes", 0)) for h in per_home)
+    out: dict[str, Any] = {"episodes": n}
+    for k in ("success", "spl"):
+        out[k] = sum(float(h[k]) * int(h["episodes"]) for h in per_home) / n if n else None
+    return out
 
 
 def built_results(
@@ -258,7 +317,16 @@ def built_results(
                 "average": average_stat(per),
             }
         )
+    labels = sorted({k for b in built for k in b.nav})
+    navigation = {
+        lab: {
+            "per_home": {b.home: b.nav[lab] for b in built if lab in b.nav},
+            "overall": _pooled([b.nav[lab] for b in built if lab in b.nav]),
+        }
+        for lab in labels
+    }
     return {
+        "navigation": navigation,
         "settings": dataclasses.asdict(settings),
         "homes": homes,
         "methods": rows,

@@ -301,15 +301,24 @@ def ari_table(results: dict[str, Any]) -> Table | None:
 
 
 def built_map_table(results: dict[str, Any]) -> Table | None:
-    """Each method's mAP and top-1 on the ground-truth map and on the built map (or None)."""
+    """Each method's mAP, top-1 and navigation on the ground-truth and the built map (or None)."""
     bm = results.get("built_map")
     if not bm:
         return None
     gt_rows = {m["method"]: m for m in results["methods"] if m.get("status", "ok") == "ok"}
+    gt_nav = {
+        m["method"]: m.get("overall") or {}
+        for m in (results.get("navigation") or {}).get("methods", [])
+        if m.get("navigation", "embedding") == "embedding"
+    }
+    built_nav = {k: v.get("overall") or {} for k, v in (bm.get("navigation") or {}).items()}
     rows = []
     for r in bm["methods"]:
         gt = gt_rows.get(r["method"], {})
-        for label, m in (("ground-truth map", gt), ("built map", r)):
+        for label, m, nav in (
+            ("ground-truth map", gt, gt_nav.get(r["method"], {})),
+            ("built map", r, built_nav.get(r["method"], {})),
+        ):
             avg = m.get("average") if m else None
             rows.append(
                 (
@@ -317,19 +326,22 @@ def built_map_table(results: dict[str, Any]) -> Table | None:
                     label,
                     fmt_mean_std(avg["map"]) if avg else DASH,
                     fmt_mean_std(avg["top1"]) if avg else DASH,
+                    _fmt(nav.get("success")) if nav else DASH,
+                    _fmt(nav.get("spl")) if nav else DASH,
                 )
             )
-    nav = bm.get("navigation") or {}
     return Table(
         key="built_map",
-        title="Built map — retrieval on the map built from the robot's own RGB-D frames, "
-        "beside the ground-truth map (average over homes, mean ± std over trials)",
-        header=("Method", "Map", "mAP", "top-1"),
+        title="Built map — retrieval and navigation on the map built from the robot's own "
+        "RGB-D frames, beside the ground-truth map (average over homes)",
+        header=("Method", "Map", "mAP", "top-1", "nav SR", "nav SPL"),
         rows=tuple(rows),
         note="Built map: TSDF fusion of the exploration's RGB-D frames, class-agnostic "
         "segmentation (docs/mapping.md); a query is right when its top-1 built instance is "
         "matched to the query's ground-truth instance. Same queries and trials as the "
-        "ground-truth rows." + (f" {nav['note']}" if nav.get("note") else ""),
+        "ground-truth rows (mAP, top-1: mean ± std over trials). Navigation (with --navigate): "
+        "the same episodes; on the built map the goal region of the retrieved built instance "
+        "is computed on the built mesh, success on the true scene; episodes of all homes pooled.",
     )
 
 

@@ -55,6 +55,7 @@ from simview.nav.metrics import spl, summarise
 from simview.observe.freespace import FreeSpace, instance_floor
 from simview.render.raycast import Renderer
 from simview.scene.hm3d_io import load_scene
+from simview.scene.types import Scene
 
 log = logging.getLogger(__name__)
 
@@ -243,6 +244,7 @@ def navigate_home(
     cfg: NavConfig,
     *,
     progress: Callable[[str], None] | None = None,
+    built_map: BuiltMap | None = None,
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Run every episode of one home.
 
@@ -251,6 +253,8 @@ def navigate_home(
         episodes: its loaded :class:`~simview.nav.episodes.EpisodeSet`.
         cfg: method and geometry.
         progress: called with a line per stage.
+        built_map: the memory is of a map the robot built (docs/mapping.md): the goal regions of
+            the instances it retrieves are computed on that map, success still on the true scene.
 
     Returns:
         (one record per episode, details: latency, keypoint stats).
@@ -272,9 +276,8 @@ def navigate_home(
         )
     scene = load_scene(sd)
     for ep in episodes.episodes:
-        if (
-            ep.goal_instance_id not in scene.instances
-            or ep.goal_instance_id not in memory.instances
+        if ep.goal_instance_id not in scene.instances or (
+            built_map is None and ep.goal_instance_id not in memory.instances
         ):
             where = "scene" if ep.goal_instance_id not in scene.instances else "memory"
             raise SimViewError(
@@ -298,13 +301,28 @@ def navigate_home(
             )
         return regions[iid]
 
+    nav_scene, nav_region_of = scene, region_of
+    if built_map is not None:
+        nav_scene = built_map.scene
+        nav_renderer = Renderer(nav_scene, shading=False)
+        built_regions: dict[int, np.ndarray] = {}
+
+        def built_region_of(iid: int) -> np.ndarray:
+            """The goal region of a built instance, on the built map (robot's own knowledge)."""
+            if iid not in built_regions:
+                fl = instance_floor(nav_scene, floors, iid)
+                built_regions[iid] = goal_region(nav_scene, fl, iid, nav_renderer, cfg.goal)
+            return built_regions[iid]
+
+        nav_region_of = built_region_of
+
     def region_on(floor: int) -> Callable[[int], np.ndarray]:
         """Goal regions reachable on one floor: other floors' instances have none."""
 
         def on_floor(iid: int) -> np.ndarray:
-            if several and instance_floor(scene, floors, iid).floor != floor:
+            if several and instance_floor(nav_scene, floors, iid).floor != floor:
                 return np.zeros((0, 2), np.int64)
-            return region_of(iid)
+            return nav_region_of(iid)
 
         return on_floor
 
@@ -337,7 +355,7 @@ def navigate_home(
                 "goal_instance_id": tid,
                 "goal_category": ep.goal_category,
                 "retrieved_instance_id": int(ids[0]) if ids else -1,
-                "retrieved_correct": bool(ids and ids[0] == tid),
+                "retrieved_correct": bool(ids and _as_true(ids[0], built_map) == tid),
                 "navigated_instance_id": plan.instance_id if plan is not None else -1,
                 "fallback_rank": plan.rank if plan is not None else -1,
                 "success": ok,
@@ -355,6 +373,23 @@ def navigate_home(
             }
         )
     return records, details
+
+
+@dataclass(frozen=True)
+class BuiltMap:
+    """A map the robot built itself, and its instances' ground-truth matches.
+
+    Attributes:
+        scene: the built map (same world frame as the true scene).
+        to_true: built instance id → the ground-truth instance matched to it (0 = none).
+    """
+
+    scene: Scene
+    to_true: dict[int, int]
+
+
+def _as_true(iid: int, built_map: BuiltMap | None) -> int:
+    return iid if built_map is None else built_map.to_true.get(int(iid), 0)
 
 
 def summary(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -389,6 +424,7 @@ def run_navigation(
     *,
     overwrite: bool = False,
     progress: Callable[[str], None] | None = None,
+    built_maps: Sequence[BuiltMap] | None = None,
 ) -> dict[str, Any]:
     """Navigate every episode of every (memory, episode directory) pair; write RUN_DIR.
 
@@ -399,6 +435,7 @@ def run_navigation(
         cfg: the method.
         overwrite: replace an existing run directory's results.
         progress: called with a line per stage.
+        built_maps: per home, the built map its memory is of (see :func:`navigate_home`).
 
     Returns:
         The ``results.json`` document.
@@ -419,7 +456,7 @@ def run_navigation(
         )
     # one writer per run directory: the lock is held from the first check to the last write
     with output_lock(out, "run directory"):
-        return _run_navigation(mem_dirs, ep_dirs, out, cfg, progress)
+        return _run_navigation(mem_dirs, ep_dirs, out, cfg, progress, built_maps)
 
 
 def _run_navigation(
@@ -428,14 +465,16 @@ def _run_navigation(
     out: Path,
     cfg: NavConfig,
     progress: Callable[[str], None] | None,
+    built_maps: Sequence[BuiltMap] | None = None,
 ) -> dict[str, Any]:
     t0 = time.perf_counter()
     homes = [(Memory.load(m), load_episodes(e)) for m, e in zip(mem_dirs, ep_dirs, strict=True)]
     all_recs: list[dict[str, Any]] = []
     per_home: dict[str, Any] = {}
     details: dict[str, Any] = {}
-    for mem, eps in homes:
-        recs, det = navigate_home(mem, eps, cfg, progress=progress)
+    for k, (mem, eps) in enumerate(homes):
+        bm = built_maps[k] if built_maps is not None else None
+        recs, det = navigate_home(mem, eps, cfg, progress=progress, built_map=bm)
         all_recs.extend(recs)
         per_home[eps.scene] = {
             **summary(recs),
@@ -486,6 +525,7 @@ def read_run(run_dir: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
 
 __all__ = [
     "METHODS",
+    "BuiltMap",
     "NavConfig",
     "Plan",
     "navigate_home",

@@ -30,6 +30,7 @@ def test_built_map_tables_sit_beside_the_ground_truth_rows() -> None:
                      "average": _stat(0.8)}],
         "built_map": {
             "homes": ["h0"],
+            "navigation": {"SimView": {"overall": {"episodes": 4, "success": 0.75, "spl": 0.7}}},
             "methods": [{"method": "SimView", "key": "s", "per_home": {"h0": _stat(0.5)},
                          "average": _stat(0.5)}],
             "segmentation": {"h0": {"goal_instances": 4, "mean_best_iou": 0.61,
@@ -41,8 +42,8 @@ def test_built_map_tables_sit_beside_the_ground_truth_rows() -> None:
     t = built_map_table(results)
     assert t is not None
     assert t.rows == (
-        ("SimView", "ground-truth map", "0.800 ± 0.010", "0.800 ± 0.010"),
-        ("SimView", "built map", "0.500 ± 0.010", "0.500 ± 0.010"),
+        ("SimView", "ground-truth map", "0.800 ± 0.010", "0.800 ± 0.010", "—", "—"),
+        ("SimView", "built map", "0.500 ± 0.010", "0.500 ± 0.010", "0.750", "0.700"),
     )
     s = segmentation_table(results)
     assert s is not None and s.rows[0][:8] == ("h0", "30", "4", "0.610", "2", "1", "0", "8/10")

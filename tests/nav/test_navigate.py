@@ -140,3 +140,29 @@ def test_cli_episodes(tmp_path, capsys):
     assert main([*args, "--max-distance", "5"]) == 2  # not empty
     assert "not empty" in capsys.readouterr().err
     assert main([*args, "--min-distance", "4", "--max-distance", "3"]) == 2
+
+
+def _relabelled(scene, shift):
+    import dataclasses
+
+    fi = np.where(scene.face_instance > 0, scene.face_instance + shift, 0).astype(np.int32)
+    inst = {i + shift: dataclasses.replace(x, id=i + shift) for i, x in scene.instances.items()}
+    return dataclasses.replace(scene, face_instance=fi, instances=inst)
+
+
+def test_built_map_regions_come_from_the_built_map_and_success_from_the_truth(world, monkeypatch):
+    from simview.nav.navigate import BuiltMap
+    from simview.scene.hm3d_io import load_scene
+
+    _, ep_dir, mem_dir = world
+    es = load_episodes(ep_dir)
+    built = _relabelled(load_scene(es.doc["scene_dir"]), 100)
+    bm = BuiltMap(built, {i + 100: i for i in range(1, 5)})
+    other = {2: 3, 3: 2}
+    for answer, ok in ((lambda e: [e.goal_instance_id + 100], True),
+                       (lambda e: [other[e.goal_instance_id] + 100], False)):  # fmt: skip
+        ranked = [answer(e) for e in es.episodes]
+        monkeypatch.setattr(nav, "_rankings", lambda m, c, cfg, r=ranked: (r, [0.01] * len(c), {}))
+        recs = navigate_home(Memory.load(mem_dir), es, NavConfig(), built_map=bm)[0]
+        assert all(r["success"] == ok and r["retrieved_correct"] == ok for r in recs)
+        assert all(r["navigated_instance_id"] > 100 for r in recs)
