@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from simview.eval.built import to_ground_truth
 from simview.eval.report import built_map_table, markdown_tables, segmentation_table
@@ -50,3 +51,37 @@ def test_built_map_tables_sit_beside_the_ground_truth_rows() -> None:
     md = markdown_tables({k: v for k, v in results.items()} | {"built_map": results["built_map"]})
     assert "built map" in md
     assert built_map_table({"methods": []}) is None and segmentation_table({}) is None
+
+
+@pytest.mark.slow
+def test_tiny_evaluation_on_the_built_map(tmp_path, monkeypatch, tiny_scene_dir):
+    pytest.importorskip("open3d")
+    from eval_helpers import TINY_VN
+
+    from simview.eval.built import BuiltMapSettings
+    from simview.eval.config import EvalConfig
+    from simview.eval.run import evaluate
+
+    monkeypatch.setenv("SIMVIEW_WEIGHTS", str(tmp_path / "no-weights"))
+    cfg = EvalConfig().replace(**TINY_VN, nav=dict(enabled=True, per_instance=1))
+    out = tmp_path / "report"
+    res = evaluate([tiny_scene_dir], out, cfg, built_map=BuiltMapSettings(voxel=0.05)).results
+    bm = res["built_map"]
+    assert bm["homes"] == ["tinyhome"]
+    assert {r["method"] for r in bm["methods"]} == {
+        m["method"] for m in res["methods"] if m["status"] == "ok"
+    }
+    for r in bm["methods"]:
+        v = r["per_home"]["tinyhome"]["map"]["values"]
+        assert len(v) == 2 and all(0.0 <= x <= 1.0 for x in v)
+    seg = bm["segmentation"]["tinyhome"]
+    assert seg["goal_instances"] == 5 and 0.0 <= seg["mean_best_iou"] <= 1.0
+    assert set(bm["navigation"]) and all(
+        0.0 <= n["overall"]["success"] <= 1.0 for n in bm["navigation"].values()
+    )
+    md = (out / "tables.md").read_text()
+    assert "Built map — retrieval" in md and "Built map — segmentation" in md
+    work = out / "work" / "tinyhome"
+    for d in ("frames/poses.json", "built-map/map.json", "built-obs/observations.parquet",
+              "built-match.json"):  # fmt: skip
+        assert (work / d).is_file(), d
