@@ -40,7 +40,7 @@ class SegmentConfig:
     """Settings of the segmentation (see the module docstring).
 
     Attributes:
-        k: Felzenszwalb-Huttenlocher's scale (larger = larger segments).
+        k: Felzenszwalb-Huttenlocher's scale (larger = larger segments; docs/mapping.md: tuning).
         color_weight: weight of the colour distance against the normal term.
         min_segment_faces: smallest over-segment, faces.
         merge_color: largest mean-colour distance of neighbouring segments merged into one object.
@@ -48,11 +48,11 @@ class SegmentConfig:
         planes: structural-surface settings.
     """
 
-    k: float = 0.02
+    k: float = 0.05
     color_weight: float = 1.0
     min_segment_faces: int = 30
-    merge_color: float = 0.12
-    min_object_area: float = 0.02
+    merge_color: float = 0.25
+    min_object_area: float = 0.08
     planes: PlaneConfig = field(default_factory=PlaneConfig)
 
 
