@@ -104,3 +104,27 @@ def test_rgb_and_depth_of_different_sizes(frames: Path, tmp_path: Path) -> None:
 def test_empty_reconstruction(frames: Path, tmp_path: Path) -> None:
     with pytest.raises(SimViewError, match="empty"):
         fuse_frames(frames, FusionConfig(max_depth=0.05, keyframe_distance=0))
+
+
+def test_tum_layout_fuses_like_our_own(frames: Path, tmp_path: Path) -> None:
+    from simview.render.camera import matrix_to_quat
+
+    tum = tmp_path / "tum"
+    shutil.copytree(frames, tum)
+    poses = json.loads((tum / "poses.json").read_text())
+    (tum / "poses.json").unlink()
+    lines = ["# timestamp tx ty tz qx qy qz qw"]
+    for i, m in enumerate(np.array(poses)):
+        q = matrix_to_quat(m[:3, :3])
+        lines.append(f"{i * 0.033:.3f} {m[0, 3]} {m[1, 3]} {m[2, 3]} {q[0]} {q[1]} {q[2]} {q[3]}")
+    (tum / "poses.txt").write_text("\n".join(lines) + "\n")
+    for p in (tum / "depth").iterdir():  # TUM RGB-D: 5000 units per metre
+        mm = np.asarray(Image.open(p)).astype(np.int64)
+        Image.fromarray(np.minimum(mm * 5, 65535).astype(np.uint16)).save(p)
+    cfg = FusionConfig(voxel=VOXEL, keyframe_distance=0)
+    ours = fuse_frames(frames, cfg)
+    theirs = fuse_frames(tum, FusionConfig(voxel=VOXEL, keyframe_distance=0,
+                                           frames=FramesConfig(depth_scale=5000.0)))  # fmt: skip
+    assert abs(len(theirs.faces) - len(ours.faces)) <= 0.01 * len(ours.faces)
+    np.testing.assert_allclose(theirs.vertices.min(0), ours.vertices.min(0), atol=VOXEL / 4)
+    np.testing.assert_allclose(theirs.vertices.max(0), ours.vertices.max(0), atol=VOXEL / 4)
