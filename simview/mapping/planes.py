@@ -8,8 +8,9 @@
   at least ``storey_height`` above the lowest floor. Every horizontal face of the right facing
   within ``plane_voxels`` voxels of a plane's height belongs to it.
 - **Walls**: among the near-vertical faces left (normal within ``vertical_deg`` of horizontal),
-  planes are found one at a time by RANSAC (Open3D's ``segment_plane``, seeded) on the face
-  centroids, with inlier distance ``plane_voxels`` voxels. A plane is a wall when it is vertical,
+  planes are found one at a time by RANSAC (Open3D's ``segment_plane``, seeded) on a seeded
+  sample of at most ``ransac_points`` face centroids, the inliers (distance ``plane_voxels``
+  voxels) then taken from all of them. A plane is a wall when it is vertical,
   its inliers whose normals agree (within 30°) hold at least ``wall_min_area`` m², and they
   reach up to within 0.3 m of a ceiling found above them (``wall_min_height`` m tall when there
   is none): a wardrobe front is vertical and large but stops short of the ceiling. Inliers whose
@@ -51,6 +52,8 @@ class PlaneConfig:
         max_walls: walls at most.
         max_rejects: rejected planes in a row that end the search.
         ransac_iterations: RANSAC iterations per plane.
+        ransac_points: face centroids RANSAC fits a plane to at most (a seeded sample; the
+            inliers are then taken from all faces).
         seed: RANSAC seed.
     """
 
@@ -65,6 +68,7 @@ class PlaneConfig:
     max_walls: int = 64
     max_rejects: int = 12
     ransac_iterations: int = 300
+    ransac_points: int = 20000
     seed: int = 0
 
 
@@ -145,25 +149,33 @@ def wall_planes(
     o3d = open3d()
     o3d.utility.random.seed(cfg.seed)
     sin_v = float(np.sin(np.radians(cfg.vertical_deg)))
+    rng = np.random.default_rng(cfg.seed)
     remaining = np.flatnonzero(~taken & (np.abs(g.normals[:, 1]) < sin_v))
     walls: list[Plane] = []
     rejects = 0
     while len(walls) < cfg.max_walls and rejects < cfg.max_rejects and len(remaining) >= 3:
         if g.areas[remaining].sum() < cfg.wall_min_area:
             break
-        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(g.centroids[remaining]))
-        model, inl = pc.segment_plane(
+        sample = remaining
+        if len(remaining) > cfg.ransac_points:
+            sample = np.sort(rng.choice(remaining, cfg.ransac_points, replace=False))
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(g.centroids[sample]))
+        model, _ = pc.segment_plane(
             distance_threshold=cfg.plane_voxels * voxel,
             ransac_n=3,
             num_iterations=cfg.ransac_iterations,
         )
-        inliers = remaining[np.asarray(inl, np.int64)]
-        remaining = np.setdiff1d(remaining, inliers, assume_unique=True)
         n = np.asarray(model[:3], np.float64)
         scale = float(np.linalg.norm(n))
         if scale == 0:
             rejects += 1
+            remaining = np.setdiff1d(remaining, sample, assume_unique=True)
             continue
+        dist = np.abs(g.centroids[remaining] @ (n / scale) + float(model[3]) / scale)
+        inliers = remaining[dist <= cfg.plane_voxels * voxel]
+        if not len(inliers):  # cannot happen for a plane fitted to a subset; never loop on it
+            inliers = sample
+        remaining = np.setdiff1d(remaining, inliers, assume_unique=True)
         n, d = n / scale, float(model[3]) / scale
         members = inliers[np.abs(g.normals[inliers] @ n) > _AGREE_COS]
         if abs(n[1]) < sin_v and len(members):
