@@ -54,6 +54,7 @@ def _area(v: np.ndarray, f: np.ndarray) -> float:
     return float(0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1).sum())
 
 
+@pytest.mark.slow
 def test_refuses_a_non_empty_output_and_a_map_without_objects(frames: Path, tmp_path: Path) -> None:
     out = tmp_path / "map"
     out.mkdir()

@@ -106,6 +106,7 @@ def test_empty_reconstruction(frames: Path, tmp_path: Path) -> None:
         fuse_frames(frames, FusionConfig(max_depth=0.05, keyframe_distance=0))
 
 
+@pytest.mark.slow
 def test_tum_layout_fuses_like_our_own(frames: Path, tmp_path: Path) -> None:
     from simview.render.camera import matrix_to_quat
 
