@@ -28,6 +28,7 @@ import numpy as np
 
 from simview.errors import SimViewError
 from simview.eval import stages
+from simview.eval.built import BuiltHome, BuiltMapSettings, built_results, evaluate_built
 from simview.eval.cache import file_fingerprint, safe_name
 from simview.eval.conditions import evaluate_conditions
 from simview.eval.config import KEYPOINT_LABEL, EvalConfig
@@ -92,6 +93,7 @@ def evaluate(
     progress: Progress | None = None,
     timings: Timings | None = None,
     extra_settings: dict[str, Any] | None = None,
+    built_map: BuiltMapSettings | None = None,
 ) -> EvalOutcome:
     """Run the paper's evaluation on ``homes`` and write the report into ``out_dir``.
 
@@ -104,6 +106,8 @@ def evaluate(
         progress: called with one line per stage (the CLI prints them).
         timings: an existing timer to add to (the demo's, which also timed generation).
         extra_settings: more settings to record in ``results.json`` (the demo's seeds).
+        built_map: also build each home's map from its own RGB-D frames and score every method
+            on it (:mod:`simview.eval.built`; ``results.json`` ``built_map``); None: not.
 
     Raises:
         SimViewError: bad homes, encoders listed twice or unknown, an existing report directory
@@ -120,12 +124,15 @@ def evaluate(
     n_plans = plan_nav_methods(cfg, run_plans)
     cache = StageCache(out / "work", timings or Timings(), progress)
     scores: list[HomeScores] = []
+    built: list[BuiltHome] = []
     figures: dict[str, dict[str, str]] = {}
     try:
         for i, home in enumerate(sources):
             s, f = _evaluate_home(home, cache, cfg, run_plans, v_plans, n_plans, out, first=i == 0)
             scores.append(s)
             figures.update(f)
+            if built_map is not None:
+                built.append(evaluate_built(home, cache, cfg, built_map, run_plans))
         # Query conditions and the open set need every home's pool (other homes' objects).
         conditions = (
             evaluate_conditions(sources, cache, cfg, run_plans) if cfg.conditions.enabled else None
@@ -138,6 +145,8 @@ def evaluate(
     ).to_json()
     if conditions is not None:
         results["query_conditions"] = conditions
+    if built_map is not None:
+        results["built_map"] = built_results(built, run_plans, built_map)
     credits = _credits(sources)
     if credits:
         results["credits"] = credits
