@@ -34,6 +34,7 @@ LAYERS = {
     "train": 5,
     "memory": 6,
     "nav": 7,
+    "pipeline": 7,
     "eval": 8,
     "serve": 9,
     "client": 9,

@@ -24,6 +24,7 @@ MODULES = (
     "observe",
     "models",
     "memory",
+    "pipeline",
     "train",
     "evaluate",
     "data",

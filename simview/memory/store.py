@@ -381,13 +381,92 @@ class Memory:
                 f"observation directories come from different scenes ({sorted(map(str, scenes))});"
                 " register each scene into its own memory"
             )
-        instances = dict(self.instances)
-        for s in sets:
-            _merge_instances(instances, s)
         crops = np.concatenate([s.crop for s in sets])
         vec = encoding.embed(
             encoder, list(crops), batch_size=batch_size, precision=precision, progress=progress
         )
+        return self._extend_vectors(sets, vec, precision)
+
+    @classmethod
+    def from_vectors(
+        cls,
+        obs_dir: Path | str,
+        signature: EncoderSignature,
+        vectors: np.ndarray,
+        *,
+        obs_ids: np.ndarray | None = None,
+        encoder_spec: str | None = None,
+        weights: Path | str | None = None,
+        precision: str = "auto",
+        dtype: str = "float32",
+    ) -> Memory:
+        """A memory of one directory from features made elsewhere (``simview pipeline``).
+
+        Args:
+            obs_dir: the observation directory the features are of.
+            signature: the encoder that made them (:func:`encoding.signature_of`).
+            vectors: (M, dim) L2-normalised features, one per ``obs_ids`` entry.
+            obs_ids: (M,) the table's obs_ids they are of, any order (None: every row, table
+                order); rows not named are left out of the memory (pruned near-duplicates).
+            encoder_spec: the spec the encoder was built from (default its name).
+            weights: its explicit weights file, if any.
+            precision: the precision the features were computed in.
+            dtype: stored vector dtype.
+
+        Raises:
+            SimViewError: on a bad observation directory or features of the wrong shape.
+        """
+        if dtype not in DTYPES:
+            raise SimViewError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
+        (s,) = _read_all([obs_dir])
+        vectors = np.asarray(vectors, np.float32)
+        if obs_ids is not None:
+            obs_ids = np.asarray(obs_ids, np.int64)
+            keep = np.isin(s.obs_id, obs_ids)
+            if len(np.unique(obs_ids)) != len(obs_ids) or keep.sum() != len(obs_ids):
+                raise SimViewError(f"{s.path}: obs_ids are not unique rows of the table")
+            if len(vectors) == len(obs_ids):  # to table order (else the shape check refuses)
+                pos = {int(i): k for k, i in enumerate(obs_ids)}
+                vectors = vectors[[pos[int(i)] for i in s.obs_id[keep]]]
+            s = replace(
+                s,
+                obs_id=s.obs_id[keep],
+                instance_id=s.instance_id[keep],
+                category=s.category[keep],
+                crop=s.crop[keep],
+            )
+        header = MemoryHeader(
+            encoder=signature.name,
+            encoder_spec=encoder_spec or signature.name,
+            weights=str(Path(weights).expanduser().resolve()) if weights else None,
+            weights_sha256=signature.weights_sha256,
+            preprocess=signature.preprocess,
+            dim=signature.dim,
+            dtype=dtype,
+            count=0,
+            n_instances=0,
+            sources=(),
+            precision=precision,
+        )
+        empty = cls(
+            header,
+            np.zeros((0, signature.dim), dtype),
+            np.zeros(0, np.int64),
+            np.zeros(0, np.int32),
+            np.zeros(0, object),
+            np.zeros(0, np.int32),
+            np.zeros(0, np.int64),
+            {},
+        )
+        return empty._extend_vectors([s], vectors, precision)
+
+    def _extend_vectors(
+        self, sets: list[ObservationSet], vec: np.ndarray, precision: str
+    ) -> Memory:
+        instances = dict(self.instances)
+        for s in sets:
+            _merge_instances(instances, s)
+        crops = np.concatenate([s.crop for s in sets])
         if vec.shape != (len(crops), self.header.dim):
             raise SimViewError(
                 f"encoder returned features of shape {vec.shape}, expected "

@@ -19,7 +19,7 @@ import multiprocessing as mp
 import os
 import time
 from collections import Counter
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -298,6 +298,7 @@ def explore(
     overwrite: bool = False,
     progress: bool = False,
     free_space: FreeSpace | Sequence[FreeSpace] | None = None,
+    on_frame: Callable[[Path, list[ObservationRecord]], None] | None = None,
 ) -> ExploreResult:
     """Explore a scene and write an observation directory (see docs/contracts.md).
 
@@ -310,6 +311,9 @@ def explore(
         progress: show a tqdm progress bar.
         free_space: a precomputed map, or one per floor (else every floor's, computed with
             ``cfg.free_space``).
+        on_frame: called in this process with (the directory being written, the frame's rows)
+            after each frame, in frame order, once its crops are on disk (the rows' obs_ids are
+            their running count); ``simview pipeline`` embeds crops from it as they come.
 
     Returns:
         :class:`ExploreResult`.
@@ -361,6 +365,8 @@ def explore(
         try:
             for recs in _run_frames(scene, tasks, cfg, out):
                 writer.extend(recs)
+                if on_frame is not None:
+                    on_frame(out, recs)
                 bar.update(1)
         finally:
             bar.close()

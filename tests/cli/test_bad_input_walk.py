@@ -42,6 +42,7 @@ CASES: dict[str, list[str]] = {
     "register": ["register", "{bad}", "--out", "{out}"],
     "query": ["query", "{bad}", "{bad}"],
     "finetune": ["finetune", "{bad}", "--out", "{out}"],
+    "pipeline": ["pipeline", "{bad}", "--out", "{out}"],
     "evaluate": ["evaluate", "--homes", "{bad}", "--out", "{out}"],
     "demo": ["demo", "--out", "{file}"],
     "import miro": ["import", "miro", "{bad}", "--out", "{out}"],
