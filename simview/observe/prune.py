@@ -19,11 +19,12 @@ prune nothing.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from simview import validate
-from simview.observe.table import ObservationRecord
+from simview.observe.table import ObservationRecord, read_observations
 
 
 @dataclass(frozen=True)
@@ -84,11 +85,21 @@ class Pruner:
 
     def offer(self, rec: ObservationRecord) -> bool:
         """Whether to keep ``rec`` (True) or drop it as a near-duplicate of a kept view."""
+        return self.offer_view(rec.instance_id, rec.position, rec.rotation, rec.bbox)
+
+    def offer_view(
+        self,
+        instance_id: int,
+        position: tuple[float, float, float] | np.ndarray,
+        rotation: tuple[float, float, float, float] | np.ndarray,
+        bbox: tuple[int, int, int, int] | np.ndarray,
+    ) -> bool:
+        """:meth:`offer` for one view given by its fields (metres, quaternion x y z w, pixels)."""
         self.offered += 1
-        row = np.concatenate(
-            [np.asarray(rec.position, float), view_direction(rec.rotation), np.asarray(rec.bbox)]
-        )
-        rows = self._seen.setdefault(int(rec.instance_id), [])
+        x, y, z, w = (float(v) for v in rotation)
+        pos, box = np.asarray(position, float), np.asarray(bbox, float)
+        row = np.concatenate([pos, view_direction((x, y, z, w)), box])
+        rows = self._seen.setdefault(int(instance_id), [])
         if rows:
             k = np.stack(rows)
             near = np.linalg.norm(k[:, :3] - row[:3], axis=1) <= self.cfg.radius
@@ -98,3 +109,33 @@ class Pruner:
         rows.append(row)
         self.kept += 1
         return True
+
+
+def keep_mask(obs_dir: str | Path, cfg: PruneConfig) -> np.ndarray:
+    """The rows of an observation directory's table that :class:`Pruner` keeps, in table order.
+
+    Returns:
+        (n,) bool.
+    """
+    cols = (
+        "instance_id",
+        "pos_x",
+        "pos_y",
+        "pos_z",
+        "qx",
+        "qy",
+        "qz",
+        "qw",
+        "x0",
+        "y0",
+        "x1",
+        "y1",
+    )
+    t = read_observations(obs_dir, columns=cols)
+    a = {c: t.array(c, np.float64) for c in cols}
+    pos = np.stack([a["pos_x"], a["pos_y"], a["pos_z"]], axis=1)
+    rot = np.stack([a["qx"], a["qy"], a["qz"], a["qw"]], axis=1)
+    box = np.stack([a["x0"], a["y0"], a["x1"], a["y1"]], axis=1)
+    pr = Pruner(cfg)
+    views = zip(a["instance_id"], pos, rot, box, strict=True)
+    return np.array([pr.offer_view(int(i), p, q, b) for i, p, q, b in views], bool)

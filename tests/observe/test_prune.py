@@ -91,3 +91,23 @@ def test_zero_radius_drops_only_exact_repeats():
 def test_bad_thresholds_are_one_line_errors(kw):
     with pytest.raises(SimViewError):
         PruneConfig(**kw)
+
+
+def test_keep_mask_of_a_table_is_the_streamed_decision(tmp_path):
+    from simview.observe.prune import keep_mask
+    from simview.observe.table import ObservationWriter
+
+    recs = [
+        rec(1),
+        rec(1, pos=(0.3, 1.3, 0.0), bbox=(104, 100, 204, 200)),
+        rec(2),
+        rec(1, yaw=30.0),
+    ]
+    with ObservationWriter(tmp_path / "obs") as w:
+        for r in recs:
+            w.write_crop("x", np.zeros((4, 4, 3), np.uint8))
+            w.add(r)
+        w.finish(instances={"instances": []}, summary={})
+    pr = Pruner(PruneConfig())
+    assert keep_mask(tmp_path / "obs", PruneConfig()).tolist() == [pr.offer(r) for r in recs]
+    assert keep_mask(tmp_path / "obs", PruneConfig()).tolist() == [True, False, True, True]
