@@ -110,6 +110,7 @@ def test_a_directory_of_something_else_is_refused(room, tmp_path):
         run_pipeline(room, tmp_path, small_config())
 
 
+@pytest.mark.slow
 def test_pruning_drops_crops_from_the_memory_only(room, tmp_path):
     out = run_pipeline(room, tmp_path / "p", small_config(prune=PruneConfig(radius=0.6, iou=0.5)))
     e = out.timings["stages"]["explore_register"]
@@ -178,3 +179,22 @@ def test_resume_after_a_kill_at_any_stage(run, room, tmp_path, stage):
     tail, ref = Memory.load(res.simview_memory), Memory.load(run.simview_memory)
     # fine-tuning resumes bit-identically, so the features are those of the uninterrupted run
     np.testing.assert_array_equal(np.asarray(tail.vectors), np.asarray(ref.vectors))
+
+
+def test_from_vectors_refuses_rows_not_in_the_table(run):
+    mem = Memory.load(run.memory)
+    vec = np.asarray(mem.vectors)[:2]
+    obs = run.out / "explore"
+    with pytest.raises(SimViewError, match="not unique rows"):
+        Memory.from_vectors(obs, mem.signature, vec, obs_ids=np.array([0, 10**6]))
+    with pytest.raises(SimViewError, match="not unique rows"):
+        Memory.from_vectors(obs, mem.signature, vec, obs_ids=np.array([0, 0]))
+    with pytest.raises(SimViewError, match="shape"):
+        Memory.from_vectors(obs, mem.signature, vec, obs_ids=np.array([0, 1, 2]))
+    # any order of obs_ids gives the same memory
+    ids = mem.obs_id[:3]
+    a = Memory.from_vectors(obs, mem.signature, np.asarray(mem.vectors)[:3], obs_ids=ids)
+    b = Memory.from_vectors(
+        obs, mem.signature, np.asarray(mem.vectors)[:3][::-1], obs_ids=ids[::-1]
+    )
+    np.testing.assert_array_equal(np.asarray(a.vectors), np.asarray(b.vectors))
