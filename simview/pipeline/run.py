@@ -252,6 +252,18 @@ def tail_register(out: Path, checkpoint: Path) -> Memory:
 # ---------------------------------------------------------------------------- the run
 
 
+def _differences(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
+    """Keys (``section.key`` one level down) whose values differ between two settings dicts."""
+    out = []
+    for k in sorted(set(a) | set(b)):
+        x, y = a.get(k), b.get(k)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += [f"{k}.{j}" for j in sorted(set(x) | set(y)) if x.get(j) != y.get(j)]
+        elif x != y:
+            out.append(k)
+    return out
+
+
 def _done_memory(path: Path) -> bool:
     try:
         load_memory_dir(path, mmap=True)
@@ -284,10 +296,12 @@ def _run_locked(
     conf = cfg.to_dict()
     pj = out / PIPELINE_JSON
     if pj.is_file():
-        if json.loads(pj.read_text()) != conf:
+        old = json.loads(pj.read_text())
+        if old != conf:
+            diff = _differences(old, conf)
             raise SimViewError(
-                f"{out} holds a pipeline run of other settings ({PIPELINE_JSON}); "
-                "rerun with the same options or choose a new --out"
+                f"{out} holds a pipeline run of other settings ({PIPELINE_JSON}: "
+                f"{', '.join(diff)}); rerun with the same options or choose a new --out"
             )
     elif any(p.name != ".pipeline.lock" and not p.name.startswith(".") for p in out.iterdir()):
         raise SimViewError(f"{out} is not empty and holds no pipeline run; choose a new --out")
