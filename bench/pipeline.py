@@ -20,7 +20,8 @@ answered by itself), and the sequential memories restricted to the crops the pip
 Defaults: the scene is the default home (``simview scene generate --seed 0``, Sweet Home 3D
 home 0), generated into WORK if ``--scene`` is not given; the query pool is rendered into WORK
 (10 per goal instance) if ``--queries`` is not given (not timed). ``--max-points N`` visits a
-seeded subset of the grid (a shorter run on a loaded machine); leave it out for the figure.
+seeded subset of the grid (a shorter run on a loaded machine); leave it out for the figure: a
+random subset has few grid neighbours, so it also understates what pruning drops.
 """
 
 from __future__ import annotations
