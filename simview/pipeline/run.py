@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from simview import validate
 from simview.errors import SimViewError
 from simview.io import output_lock, prepare_out_dir, write_json
 from simview.memory.encoding import build_encoder, signature_of
@@ -40,10 +41,17 @@ from simview.observe.explore import ExploreConfig, explore
 from simview.observe.prune import PruneConfig, Pruner
 from simview.observe.table import ObservationRecord
 from simview.pipeline.stream import StreamEmbedder
-from simview.pipeline.trunk import TrunkInfo, TrunkWriter, frozen_sha256, read_trunk
+from simview.pipeline.trunk import (
+    TRUNK_DTYPES,
+    TrunkInfo,
+    TrunkWriter,
+    frozen_sha256,
+    read_trunk,
+)
 from simview.scene.types import Scene
 from simview.train.config import FinetuneConfig
 from simview.train.fit import finetune
+from simview.train.presets import get_preset
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +80,19 @@ class PipelineConfig:
     queue_size: int = 512
     threads_during: int = 1
     trunk_dtype: str = "float16"
+
+    def __post_init__(self) -> None:
+        """Refuse settings the trunk reuse cannot serve, with one line."""
+        if not get_preset(self.finetune.preset).partial:
+            raise SimViewError(
+                f"simview pipeline re-registers on the frozen layers' stored outputs, so the "
+                f"fine-tuning preset must freeze them (b or d), not {self.finetune.preset!r}"
+            )
+        if self.trunk_dtype not in TRUNK_DTYPES:
+            raise SimViewError(f"trunk dtype must be one of {', '.join(TRUNK_DTYPES)}")
+        validate.integer(self.batch_size, "--batch-size", min_value=1)
+        validate.integer(self.queue_size, "queue size", min_value=1)
+        validate.integer(self.threads_during, "embedding threads", min_value=1)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (what a resumed run must agree with)."""

@@ -19,6 +19,7 @@ from simview.memory.store import Memory
 from simview.observe.prune import PruneConfig
 from simview.pipeline import read_trunk, run_pipeline, tail_features
 from simview.pipeline.trunk import TrunkWriter, frozen_sha256
+from simview.train.config import FinetuneConfig
 
 HERE = Path(__file__).parent
 
@@ -198,3 +199,16 @@ def test_from_vectors_refuses_rows_not_in_the_table(run):
         obs, mem.signature, np.asarray(mem.vectors)[:3][::-1], obs_ids=ids[::-1]
     )
     np.testing.assert_array_equal(np.asarray(a.vectors), np.asarray(b.vectors))
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"finetune": FinetuneConfig(preset="a")},
+        {"trunk_dtype": "int8"},
+        {"batch_size": 0},
+    ],
+)
+def test_settings_the_trunk_reuse_cannot_serve_are_refused(kw):
+    with pytest.raises(SimViewError):
+        small_config(**kw)
