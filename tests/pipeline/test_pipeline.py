@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import small_config
+from pipeline_helpers import small_config
 
 from simview.errors import SimViewError
 from simview.memory.encoding import build_encoder
@@ -128,7 +128,7 @@ CHILD = r"""
 import os, signal, sys
 from pathlib import Path
 sys.path.insert(0, {here!r})
-from conftest import make_room, small_config
+from pipeline_helpers import make_room, small_config
 import simview.pipeline.run as run
 from simview.pipeline.stream import StreamEmbedder
 
