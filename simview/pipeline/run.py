@@ -359,7 +359,9 @@ def _run_locked(
     # 2. fine-tune
     run_dir = out / "finetune"
     ckpt = run_dir / "simview.pt"
-    if not (ckpt.is_file() and (run_dir / "summary.json").is_file()):
+    # (a stage whose output is complete but whose timing was not written is run again; for
+    # these two that is cheap: a finished fine-tuning only re-exports)
+    if not (ckpt.is_file() and (run_dir / "summary.json").is_file() and "finetune" in stages):
         t = time.perf_counter()
         ckpt = finetune(out / "explore", cfg.finetune, run_dir, resume=True)
         summ = json.loads((run_dir / "summary.json").read_text())
@@ -374,7 +376,7 @@ def _run_locked(
         )
     # 3. re-register on the trunk
     sm = out / "simview-memory"
-    if not _done_memory(sm):
+    if not (_done_memory(sm) and "reregister" in stages):
         t = time.perf_counter()
         mem = tail_register(out, ckpt)
         mem.save(sm)

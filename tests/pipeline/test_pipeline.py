@@ -212,3 +212,21 @@ def test_from_vectors_refuses_rows_not_in_the_table(run):
 def test_settings_the_trunk_reuse_cannot_serve_are_refused(kw):
     with pytest.raises(SimViewError):
         small_config(**kw)
+
+
+def test_a_stage_done_without_its_timing_is_run_again(run, room, tmp_path):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(run.out, out)
+    tj = out / "timings.json"
+    t = json.loads(tj.read_text())
+    del t["stages"]["reregister"]
+    tj.write_text(json.dumps(t))
+    res = run_pipeline(room, out, small_config())
+    assert set(res.timings["stages"]) == {"explore_register", "finetune", "reregister"}
+    assert res.timings["stages"]["reregister"]["resumed_run"] is True
+    np.testing.assert_array_equal(
+        np.asarray(Memory.load(res.simview_memory).vectors),
+        np.asarray(Memory.load(run.simview_memory).vectors),
+    )
