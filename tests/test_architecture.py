@@ -35,6 +35,7 @@ LAYERS = {
     "mapping": 5,  # reads recorded frames through data (4), writes scenes (1); eval (8) uses it
     "memory": 6,
     "nav": 7,
+    "pipeline": 7,
     "eval": 8,
     "serve": 9,
     "client": 9,

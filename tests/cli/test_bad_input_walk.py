@@ -43,6 +43,7 @@ CASES: dict[str, list[str]] = {
     "query": ["query", "{bad}", "{bad}"],
     "calibrate": ["calibrate", "{bad}"],
     "finetune": ["finetune", "{bad}", "--out", "{out}"],
+    "pipeline": ["pipeline", "{bad}", "--out", "{out}"],
     "evaluate": ["evaluate", "--homes", "{bad}", "--out", "{out}"],
     "demo": ["demo", "--out", "{file}"],
     "import miro": ["import", "miro", "{bad}", "--out", "{out}"],
