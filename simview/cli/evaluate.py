@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from simview.cli.common import parse_size
+from simview.cli.scale import add_ray_flags, apply_device, make_runner
 from simview.errors import SimViewError
 from simview.eval.config import EvalConfig, demo_config, paper_config
 from simview.eval.report import markdown_tables
@@ -197,7 +198,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         cfg = paper_config(**o) if args.paper else EvalConfig().replace(**o)
     except TypeError as e:  # pragma: no cover - a programming error in the mapping above
         raise SimViewError(f"bad settings: {e}") from None
-    outcome = evaluate(args.homes, args.out, cfg, overwrite=args.overwrite, progress=_say)
+    apply_device(args)
+    runner = make_runner(args)
+    outcome = evaluate(
+        args.homes, args.out, cfg, overwrite=args.overwrite, progress=_say, runner=runner
+    )
     _print_outcome(outcome, t0)
     return 0
 
@@ -207,6 +212,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     cfg = demo_config(**_overrides(args))
+    apply_device(args)
+    runner = make_runner(args)
     outcome = run_demo(
         args.out,
         seeds=args.seeds,
@@ -215,6 +222,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         cfg=cfg,
         overwrite=args.overwrite,
         progress=_say,
+        runner=runner,
     )
     _print_outcome(outcome, t0)
     return 0
@@ -275,6 +283,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "ARI of presets a-d (hours on a CPU)",
     )
     _add_settings(p)
+    add_ray_flags(p)
     p.set_defaults(func=_cmd_evaluate)
 
     d = sub.add_parser(
@@ -306,4 +315,5 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--overwrite", action="store_true", help="use a non-empty directory that is not a demo's"
     )
     _add_settings(d)
+    add_ray_flags(d)
     d.set_defaults(func=_cmd_demo)

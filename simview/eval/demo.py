@@ -25,7 +25,7 @@ from simview import __version__
 from simview.errors import SimViewError
 from simview.eval.cache import is_fresh, stage_key, write_stamp
 from simview.eval.config import EvalConfig, demo_config
-from simview.eval.run import EvalOutcome, evaluate
+from simview.eval.run import EvalOutcome, HomeRunner, evaluate
 from simview.eval.stages import Progress, Timings
 from simview.io import atomic_write
 from simview.scene.assets.library import default_furniture
@@ -102,6 +102,7 @@ def run_demo(
     cfg: EvalConfig | None = None,
     overwrite: bool = False,
     progress: Progress | None = None,
+    runner: HomeRunner | None = None,
 ) -> EvalOutcome:
     """Generate the default homes and evaluate them; write the report into ``out_dir``.
 
@@ -116,6 +117,7 @@ def run_demo(
         cfg: evaluation settings (default :func:`demo_config`).
         overwrite: allow a non-empty directory that is not a demo's.
         progress: called with one line per stage.
+        runner: how the homes are evaluated (default: here, one after the other).
 
     Raises:
         SimViewError: a directory in the way, or a stage's own error.
@@ -153,6 +155,7 @@ def run_demo(
         overwrite=True,
         progress=progress,
         timings=timings,
+        runner=runner,
         extra_settings={
             "demo_seeds": list(seeds),
             "demo_furniture": furniture,

@@ -64,7 +64,7 @@ from simview.eval.verification import ChargedMatcher, SubsetRanking, keypoint_su
 from simview.io import atomic_write
 from simview.memory.store import Memory
 
-__all__ = ["EvalOutcome", "evaluate"]
+__all__ = ["EvalOutcome", "HomeJob", "HomeRunner", "evaluate", "run_homes"]
 
 _MEMORY_FILES = ["header.json", "vectors.npy", "observations.parquet"]
 
@@ -91,6 +91,7 @@ def evaluate(
     progress: Progress | None = None,
     timings: Timings | None = None,
     extra_settings: dict[str, Any] | None = None,
+    runner: HomeRunner | None = None,
 ) -> EvalOutcome:
     """Run the paper's evaluation on ``homes`` and write the report into ``out_dir``.
 
@@ -103,6 +104,8 @@ def evaluate(
         progress: called with one line per stage (the CLI prints them).
         timings: an existing timer to add to (the demo's, which also timed generation).
         extra_settings: more settings to record in ``results.json`` (the demo's seeds).
+        runner: runs every home's stages and scores (default :func:`run_homes`, one home after
+            the other here; :class:`simview.eval.cluster.RayRunner`: Ray tasks).
 
     Raises:
         SimViewError: bad homes, encoders listed twice or unknown, an existing report directory
@@ -121,8 +124,10 @@ def evaluate(
     scores: list[HomeScores] = []
     figures: dict[str, dict[str, str]] = {}
     try:
-        for i, home in enumerate(sources):
-            s, f = _evaluate_home(home, cache, cfg, run_plans, v_plans, n_plans, out, first=i == 0)
+        for s, f in (runner or run_homes)(
+            HomeJob(tuple(sources), cfg, tuple(run_plans), tuple(v_plans), tuple(n_plans), out),
+            cache,
+        ):
             scores.append(s)
             figures.update(f)
     finally:
@@ -137,6 +142,43 @@ def evaluate(
     paths = write_report(results, out)
     paths["timings"] = _write_timings(out, cache.timings, cfg)
     return EvalOutcome(results, paths)
+
+
+@dataclass(frozen=True)
+class HomeJob:
+    """What a :data:`HomeRunner` needs to evaluate every home.
+
+    Attributes:
+        sources: the homes, in report order.
+        cfg: the run's settings.
+        run_plans: the methods run; v_plans: verification rows; n_plans: navigation methods.
+        report_dir: the report directory (figures are drawn into it).
+    """
+
+    sources: tuple[HomeSource, ...]
+    cfg: EvalConfig
+    run_plans: tuple[MethodPlan, ...]
+    v_plans: tuple[VerifyRowPlan, ...]
+    n_plans: tuple[NavMethodPlan, ...]
+    report_dir: Path
+
+    def home(self, i: int, cache: StageCache) -> tuple[HomeScores, dict[str, dict[str, str]]]:
+        """Every stage, score and figure of home ``i`` (its stages run or reused in ``cache``)."""
+        return _evaluate_home(
+            self.sources[i], cache, self.cfg, self.run_plans, self.v_plans, self.n_plans,
+            self.report_dir, first=i == 0,
+        )  # fmt: skip
+
+
+#: Runs a :class:`HomeJob`: (scores, figures) of each home in order, timings added to the cache.
+HomeRunner = Callable[[HomeJob, StageCache], list[tuple[HomeScores, dict[str, dict[str, str]]]]]
+
+
+def run_homes(
+    job: HomeJob, cache: StageCache
+) -> list[tuple[HomeScores, dict[str, dict[str, str]]]]:
+    """The default runner: each home here, one after the other."""
+    return [job.home(i, cache) for i in range(len(job.sources))]
 
 
 def _credits(sources: Sequence[HomeSource]) -> list[dict[str, Any]]:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import os
 import shutil
 import time
 from collections.abc import Callable, Sequence
@@ -50,6 +51,7 @@ from simview.eval.verification import ChargedMatcher, SubsetRanking
 from simview.io import atomic_path, atomic_write
 from simview.memory import encoding
 from simview.memory.store import Memory
+from simview.models.device import DEVICE_ENV, default_device
 from simview.nav.episodes import EpisodeConfig, make_episodes
 from simview.nav.navigate import NavConfig, run_navigation
 from simview.observe.explore import ExploreConfig
@@ -430,6 +432,7 @@ def finetune(
         bank_size=cfg.bank_size,
         max_per_instance=cfg.max_per_instance,
         seed=seed,
+        device=os.environ.get(DEVICE_ENV) or "auto",
     )
     run_dir = cache.home_dir(home) / "finetune" / f"{tag}{safe_name(backbone)}-{preset}-s{seed}"
     ckpt = run_dir / "simview.pt"
@@ -453,8 +456,8 @@ def finetune(
 
 
 def keypoint_config(cfg: VerifySettings) -> keypoints.KeypointConfig:
-    """The keypoint features and matcher settings of the verification rows."""
-    return keypoints.KeypointConfig(features=cfg.features)
+    """The keypoint features and matcher settings of the verification rows (GPU: auto)."""
+    return keypoints.KeypointConfig(features=cfg.features, device=default_device().type)
 
 
 def verify_config(cfg: VerifySettings) -> VerifyConfig:

@@ -83,11 +83,21 @@ def signature_of(encoder: Encoder) -> EncoderSignature:
     )
 
 
-def build_encoder(spec: str, *, weights: Path | None = None) -> Encoder:
-    """Build an encoder with :func:`simview.models.build_encoder` (imports torch)."""
-    from simview.models import build_encoder as _build
+def build_encoder(spec: str, *, weights: Path | None = None, device: str | None = None) -> Encoder:
+    """Build an encoder with :func:`simview.models.build_encoder` (imports torch).
 
-    return _build(spec, weights=weights)
+    Args:
+        spec: encoder spec.
+        weights: explicit weights file.
+        device: ``auto`` | ``cpu`` | ``cuda``; default ``SIMVIEW_DEVICE`` or ``auto`` (CUDA
+            when present; :mod:`simview.models.device`). :func:`embed` runs where it lives.
+    """
+    from simview.models import build_encoder as _build
+    from simview.models.device import default_device, resolve_device
+
+    dev = resolve_device(device) if device is not None else default_device()
+    enc = _build(spec, weights=weights)
+    return enc if dev.type == "cpu" else enc.to(dev)
 
 
 #: Images decoded at once by :func:`embed` (a chunk's pixels are held in memory together).
