@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -59,6 +60,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--precision", default="auto", choices=("auto", "bf16", "fp32"), help="autocast precision"
     )
+    p.add_argument(
+        "--nproc",
+        type=int,
+        default=1,
+        metavar="N",
+        help="data-parallel processes on this machine (DDP: gloo on CPU, NCCL on CUDA; the "
+        "global batch stays --batch-size; default 1; under torchrun the ranks come from it; "
+        "docs/scale.md)",
+    )
     p.add_argument("--resume", action="store_true", help="continue RUN_DIR/checkpoint.pt")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_finetune)
@@ -67,7 +77,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 def _finetune(args: argparse.Namespace) -> int:
     # torch-heavy: imported when the command runs, not when the CLI parses its arguments
     from simview.models import EncoderSpec
+    from simview.models.device import resolve_device
     from simview.train import FinetuneConfig, finetune
+
+    resolve_device(args.device)  # CUDA asked for and absent: refused before anything is written
 
     cfg = FinetuneConfig(
         encoder=str(EncoderSpec.parse(args.encoder)),
@@ -86,6 +99,38 @@ def _finetune(args: argparse.Namespace) -> int:
         device=args.device,
         progress=not args.no_progress,
     )
-    out = finetune(args.obs_dir, cfg, args.out, resume=args.resume)
-    print(out)
+    if args.nproc != 1:
+        return _finetune_parallel(args, cfg)
+    from simview.train.distributed import from_env
+
+    ctx = from_env()  # under torchrun: this process's rank
+    out = finetune(args.obs_dir, cfg, args.out, resume=args.resume, ctx=ctx)
+    if ctx is None or ctx.main:
+        print(out)
     return 0
+
+
+def _finetune_parallel(args: argparse.Namespace, cfg: Any) -> int:
+    import functools
+
+    from simview.io import prepare_out_dir
+    from simview.train.data import read_observations
+    from simview.train.distributed import check_nproc, launch
+
+    # every bad input is refused here, before any process starts
+    check_nproc(args.nproc, cfg.device)
+    read_observations(args.obs_dir)
+    prepare_out_dir(args.out, reuse=True, what="run directory")
+    launch(
+        args.nproc,
+        cfg.device,
+        functools.partial(_rank_main, args.obs_dir, cfg, args.out, args.resume),
+    )
+    print(args.out / "simview.pt")
+    return 0
+
+
+def _rank_main(obs_dir: Path, cfg: Any, out: Path, resume: bool, ctx: Any) -> None:
+    from simview.train import finetune
+
+    finetune(obs_dir, cfg, out, resume=resume, ctx=ctx)

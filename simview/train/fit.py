@@ -35,6 +35,7 @@ from simview.train.augment import BatchAugment
 from simview.train.cache import FeatureBank, build_bank
 from simview.train.config import RESUME_FREE, FinetuneConfig
 from simview.train.data import CropSet, PairSampler, load_crops, read_observations, subsample
+from simview.train.distributed import DataParallelTask, DistContext, sync_batchnorm
 from simview.train.losses import SimViewTask
 from simview.train.model import SimViewModel
 from simview.train.presets import get_preset
@@ -164,6 +165,7 @@ def finetune(
     resume: bool = False,
     encoder: Encoder | None = None,
     on_epoch_end: Callable[[int], None] | None = None,
+    ctx: DistContext | None = None,
 ) -> Path:
     """Fine-tune an encoder on an observation directory's crops (SimView §III-B).
 
@@ -175,6 +177,8 @@ def finetune(
         encoder: a pre-built :class:`~simview.models.Encoder` for ``cfg.encoder`` (tests,
             notebooks); by default ``build_encoder(cfg.encoder, weights=cfg.weights)``.
         on_epoch_end: called with the 1-based epoch after its checkpoint is written.
+        ctx: this process's rank in a data-parallel run (:mod:`simview.train.distributed`):
+            each rank trains on its shard of every global batch; rank 0 writes the files.
 
     Returns:
         Path of the exported checkpoint ``run_dir/simview.pt``.
@@ -187,8 +191,10 @@ def finetune(
     obs_dir, run_dir = Path(obs_dir), Path(run_dir)
     # the observations are read first: a bad input is refused before anything is written
     rows = subsample(read_observations(obs_dir), cfg.max_per_instance, cfg.seed)
-    prepare_out_dir(run_dir, reuse=True, what="run directory")
-    lock = output_lock(run_dir, "run directory").acquire()
+    main = ctx is None or ctx.main
+    if main:
+        prepare_out_dir(run_dir, reuse=True, what="run directory")
+    lock = output_lock(run_dir, "run directory").acquire() if main else None
     try:
         ckpt_path, export_path = run_dir / "checkpoint.pt", run_dir / "simview.pt"
         metrics_path = run_dir / "metrics.jsonl"
@@ -259,8 +265,9 @@ def finetune(
                 for line in metrics_path.read_text().splitlines():
                     if line.strip() and json.loads(line)["epoch"] <= start:
                         kept.append(line + "\n")
-            atomic_write(metrics_path, "".join(kept))
-        elif metrics_path.exists():
+            if main:
+                atomic_write(metrics_path, "".join(kept))
+        elif metrics_path.exists() and main:
             metrics_path.unlink()
 
         aug_cfg = type(cfg.augment)(**{**cfg.augment.__dict__, "size": size})
@@ -301,7 +308,11 @@ def finetune(
             bank_seconds = time.perf_counter() - t0
 
         sampler = PairSampler(crops.labels, cfg.batch_size, cfg.pairs)
-        task = SimViewTask(model)
+        task: SimViewTask | DataParallelTask = SimViewTask(model)
+        if ctx is not None:  # BatchNorm over the global batch; DDP averages the gradients
+            for part in (model.trainable, model.projector, model.predictor):
+                sync_batchnorm(part)
+            task = DataParallelTask(model, ctx, device)
         epoch_seconds: list[float] = []
         t_run = time.perf_counter()
         for epoch in range(start, cfg.epochs):
@@ -332,6 +343,8 @@ def finetune(
                 "lr": lr,
                 "seconds": round(seconds, 4),
             }
+            if not main:
+                continue
             with open(metrics_path, "a") as f:
                 f.write(json.dumps(row) + "\n")
             checkpoint = {
@@ -349,6 +362,10 @@ def finetune(
             if on_epoch_end is not None:
                 on_epoch_end(epoch + 1)
 
+        if not main:
+            assert ctx is not None
+            ctx.barrier()  # rank 0 has written the run when every rank returns
+            return export_path
         _export(export_path, cfg, encoder, model, crops)
         summary: dict[str, Any] = {
             "obs_dir": str(obs_dir),
@@ -366,18 +383,22 @@ def finetune(
             "autocast": str(amp),
             "channels_last": channels_last,
             "config": cfg.to_dict(),
+            "processes": 1 if ctx is None else ctx.world,
         }
         atomic_write(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+        if ctx is not None:
+            ctx.barrier()
         return export_path
     finally:
-        lock.release()
+        if lock is not None:
+            lock.release()
 
 
 def _train_epoch(
     epoch: int,
     cfg: FinetuneConfig,
     model: SimViewModel,
-    task: SimViewTask,
+    task: SimViewTask | DataParallelTask,
     opt: torch.optim.Optimizer,
     sampler: PairSampler,
     crops: CropSet,
