@@ -13,7 +13,7 @@ segments; there is no Python loop over instances or vectors.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Literal, Protocol
 
 import numpy as np
 
@@ -92,6 +92,16 @@ class Ranking:
     def best(self) -> RankedInstance:
         """The retrieved instance J (eq. 3)."""
         return self.instances[0]
+
+
+class Searcher(Protocol):
+    """An index that answers :func:`retrieve` instead of the scan (``memory.index``: FAISS)."""
+
+    def retrieve(
+        self, memory: Memory, q: np.ndarray, *, top_k: int, n_instances: int | None
+    ) -> list[Ranking]:
+        """Rankings of (B, d) checked, L2-normalised queries (max aggregation)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -259,6 +269,7 @@ def retrieve(
     aggregate: Aggregate = "max",
     n_instances: int | None = None,
     encoder: Encoder | EncoderSignature | None = None,
+    index: Searcher | None = None,
 ) -> list[Ranking]:
     """Rank the memory's instances for each query (SimView §III-C, eqs. 2–3).
 
@@ -274,6 +285,8 @@ def retrieve(
         n_instances: how many ranked instances to return (None = all with vectors).
         encoder: the ``Encoder`` (or :class:`~simview.memory.encoding.EncoderSignature`) that
             made ``queries``; when given, a different encoder than the memory's is refused.
+        index: answer from this index instead of the scan (:class:`simview.memory.index.
+            VectorIndex`, FAISS, for memories past ~1M vectors; ``aggregate="max"`` only).
 
     Returns:
         One :class:`Ranking` per query; instances by decreasing score (ties: lower id first).
@@ -288,6 +301,10 @@ def retrieve(
     if n_instances is not None and n_instances < 1:
         raise SimViewError(f"n_instances must be >= 1, got {n_instances}")
     q = _check_queries(memory, queries)
+    if index is not None:
+        if aggregate != "max":
+            raise SimViewError("an index answers aggregate='max' only (eq. 2); drop the index")
+        return index.retrieve(memory, q, top_k=top_k, n_instances=n_instances)
     ids = memory.segment_ids
     m = len(ids)
     n_take = m if n_instances is None else min(int(n_instances), m)
