@@ -11,7 +11,12 @@ the top instances and observations. At the smallest size a Python-dict loop base
 Ours: :func:`simview.memory.retrieve.retrieve` (blocked product, segment max with
 ``np.maximum.reduceat`` over rows sorted by instance). Results are checked to agree.
 
-Usage: ``python bench/retrieve.py [--sizes 10000 100000 1000000] [--no-fp16]``
+With ``--faiss`` the optional FAISS index (:mod:`simview.memory.index`) gets its own table:
+exact ``IndexFlatIP`` (its top-5 instances checked equal to ours) and ``IndexIVFFlat`` (recall@1
+of the top-1 instance against the exact answer, on queries that are noisy copies of stored
+vectors, as real queries are near their instance's crops), build and search times, speed-up.
+
+Usage: ``python bench/retrieve.py [--sizes 10000 100000 1000000] [--no-fp16] [--faiss]``
 """
 
 from __future__ import annotations
@@ -104,7 +109,12 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=100)
     ap.add_argument("--no-fp16", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--faiss", action="store_true", help="only the FAISS table (flat, IVF)")
+    ap.add_argument("--nprobe", type=int, default=16)
     args = ap.parse_args()
+    if args.faiss:
+        faiss_rows(args)
+        return
     print(
         f"# bench/retrieve.py  d={args.dim}  1 instance / {args.per_instance} vectors  "
         f"batch={args.batch}  numpy {np.__version__}  {platform.processor() or platform.machine()}"
@@ -175,6 +185,78 @@ def main() -> None:
                 f"\nPython-dict loop baseline at {n:,} vectors, 1 query: {ms(t['dict_1'])} ms "
                 f"({t['dict_1'] / t['ours_1']:.1f}× ours)"
             )
+
+
+def faiss_rows(args: argparse.Namespace) -> None:
+    """The FAISS table: flat (exact, equal to ours) and IVF (recall@1, speed-up)."""
+    import faiss
+
+    from simview.memory.index import IndexConfig, VectorIndex
+
+    print(
+        f"# bench/retrieve.py --faiss  d={args.dim}  1 instance / {args.per_instance} vectors  "
+        f"batch={args.batch}  faiss {faiss.__version__}  threads={faiss.omp_get_max_threads()}"
+    )
+    rows = []
+    for n in args.sizes:
+        v = make_vectors(n, args.dim, args.seed)
+        n_inst = max(1, n // args.per_instance)
+        rng = np.random.default_rng(args.seed + 1)
+        inst = np.sort(rng.integers(1, n_inst + 1, n)).astype(np.int32)
+        mem = make_memory(v, inst)
+        pick = rng.choice(n, args.batch, replace=False)
+        noise = rng.standard_normal((args.batch, args.dim)).astype(np.float32)
+        q = v[pick] + 0.5 * noise / np.sqrt(args.dim)  # noise of norm ~0.5: cosine ~0.9
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        ours_fn = partial(retrieve, mem, q, top_k=TOP, n_instances=TOP)
+        exact = ours_fn()
+        t = {"ours_b": timeit(ours_fn, 1 if n > 100_000 else 3)}
+        for kind in ("flat", "ivf"):
+            t0 = time.perf_counter()
+            idx = VectorIndex.build(mem, IndexConfig(kind, nprobe=args.nprobe))
+            t[f"{kind}_build"] = time.perf_counter() - t0
+            fn = partial(retrieve, mem, q, top_k=TOP, n_instances=TOP, index=idx)
+            got = fn()
+            t[f"{kind}_b"] = timeit(fn, 1 if n > 100_000 else 3)
+            t[f"{kind}_1"] = timeit(partial(retrieve, mem, q[:1], top_k=TOP, index=idx,
+                                            n_instances=TOP), 5)  # fmt: skip
+            same = [
+                [r.instance_id for r in a.instances] == [r.instance_id for r in b.instances]
+                for a, b in zip(exact, got, strict=True)
+            ]
+            t[f"{kind}_same5"] = float(np.mean(same))
+            t[f"{kind}_r1"] = float(
+                np.mean(
+                    [
+                        a.best.instance_id == b.best.instance_id
+                        for a, b in zip(exact, got, strict=True)
+                    ]
+                )
+            )
+            t[f"{kind}_nlist"] = getattr(idx.index, "nlist", 0)
+            del idx, fn
+        t["ours_1"] = timeit(partial(retrieve, mem, q[:1], top_k=TOP, n_instances=TOP), 5)
+        rows.append((n, n_inst, t))
+        del mem, v
+
+    def ms(x: float) -> str:
+        return f"{1e3 * x:.2f}"
+
+    b = args.batch
+    print()
+    print(
+        f"| vectors | ours {b} q (ms) | flat {b} q (ms) | flat = ours (top-5 ids) | "
+        f"IVF nlist / nprobe | IVF build (s) | IVF {b} q (ms) | IVF recall@1 | "
+        f"IVF speed-up vs ours | ours 1 q (ms) | IVF 1 q (ms) |"
+    )
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for n, _k, t in rows:
+        print(
+            f"| {n:,} | {ms(t['ours_b'])} | {ms(t['flat_b'])} | {t['flat_same5']:.2f} | "
+            f"{t['ivf_nlist']} / {args.nprobe} | {t['ivf_build']:.1f} | {ms(t['ivf_b'])} | "
+            f"{t['ivf_r1']:.2f} | {t['ours_b'] / t['ivf_b']:.1f}× | {ms(t['ours_1'])} | "
+            f"{ms(t['ivf_1'])} |"
+        )
 
 
 if __name__ == "__main__":

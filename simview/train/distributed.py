@@ -198,11 +198,13 @@ class DataParallelTask:
     def __init__(self, model: nn.Module, ctx: DistContext, device: torch.device) -> None:
         self.ctx = ctx
         ids = [device.index or 0] if device.type == "cuda" else None
-        self.ddp = DistributedDataParallel(
-            _Step(model, SimViewTask(model)),  # type: ignore[arg-type]
-            device_ids=ids,
-            broadcast_buffers=False,  # BN statistics are global already: equal on every rank
-        )
+        with warnings.catch_warnings():  # its successor still syncs buffers at init: kept
+            warnings.simplefilter("ignore", FutureWarning)
+            self.ddp = DistributedDataParallel(
+                _Step(model, SimViewTask(model)),  # type: ignore[arg-type]
+                device_ids=ids,
+                broadcast_buffers=False,  # BN statistics are global already: equal on all ranks
+            )
 
     def __call__(
         self, v1: torch.Tensor, v2: torch.Tensor, labels: torch.Tensor, *, from_frozen: bool = False
