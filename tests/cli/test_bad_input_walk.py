@@ -93,3 +93,66 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, command: str, kind: st
     assert "error" in lines[0]
     # nothing half-written: a failed command leaves no new files behind (hidden temps included)
     assert set(tmp_path.rglob("*")) == before
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+#: The flags that take a command past one machine (docs/scale.md): a bad value is one line, and
+#: nothing is started or written (no Ray, no process, no report directory).
+SCALE_CASES: dict[str, list[str]] = {
+    "demo --ray unreachable": ["demo", "--out", "{out}", "--ray", "127.0.0.1:{port}"],
+    "evaluate --ray unreachable": [
+        "evaluate", "--homes", "{bad}", "--out", "{out}", "--ray", "127.0.0.1:{port}",
+    ],
+    "demo --ray malformed": ["demo", "--out", "{out}", "--ray", "no-port-here"],
+    "demo --ray-cpus without --ray": ["demo", "--out", "{out}", "--ray-cpus", "2"],
+    "finetune --nproc over the cores": ["finetune", "{bad}", "--out", "{out}", "--nproc", "999"],
+    "finetune --nproc 0": ["finetune", "{bad}", "--out", "{out}", "--nproc", "0"],
+}  # fmt: skip
+#: Asking for CUDA where there is none (skipped on a machine with a CUDA GPU).
+CUDA_CASES: dict[str, list[str]] = {
+    "demo --device cuda": ["demo", "--out", "{out}", "--device", "cuda"],
+    "evaluate --device cuda": [
+        "evaluate", "--homes", "{bad}", "--out", "{out}", "--device", "cuda",
+    ],
+    "finetune --device cuda": ["finetune", "{bad}", "--out", "{out}", "--device", "cuda"],
+    "finetune --nproc 2 --device cuda": [
+        "finetune", "{bad}", "--out", "{out}", "--nproc", "2", "--device", "cuda",
+    ],
+}  # fmt: skip
+
+
+def _has_cuda() -> bool:
+    import torch
+
+    return bool(torch.cuda.is_available())
+
+
+@pytest.mark.parametrize("case", sorted(SCALE_CASES) + sorted(CUDA_CASES))
+def test_scale_flags_bad_value_is_one_line_and_nothing_started(tmp_path: Path, case: str) -> None:
+    if case in CUDA_CASES and _has_cuda():
+        pytest.skip("this machine has CUDA")
+    tmpl = SCALE_CASES.get(case) or CUDA_CASES[case]
+    bad = _garbage(tmp_path / "garbage.bin")
+    argv = [a.format(bad=bad, out=tmp_path / "out", port=_closed_port()) for a in tmpl]
+    before = set(tmp_path.rglob("*"))
+    out = subprocess.run(
+        [sys.executable, "-m", "simview", *argv],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "SIMVIEW_MALLOC_TUNING": "0"},
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+    )
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
+    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr[-2000:]
+    word = {"ray": "--ray", "nproc": "--nproc", "cuda": "cuda"}
+    assert any(w in lines[0] for k, w in word.items() if k in case), lines[0]
+    assert set(tmp_path.rglob("*")) == before
