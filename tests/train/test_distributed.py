@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import functools
+import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import pytest
 import torch
-from conftest import TinyEncoder
 from hypothesis import given
 from hypothesis import strategies as st
 from torch import nn
@@ -36,8 +37,23 @@ def _cfg(**kw) -> FinetuneConfig:
     return FinetuneConfig(**{**base, **kw})
 
 
+def _tiny_encoder() -> nn.Module:
+    """This directory's TinyEncoder, loaded by path (the ranks are fresh processes, and other
+    test directories have a ``conftest`` module too)."""
+    spec = importlib.util.spec_from_file_location(
+        "_train_conftest", Path(__file__).with_name("conftest.py")
+    )
+    assert spec is not None and spec.loader is not None
+    mod = sys.modules.get(spec.name)
+    if mod is None:
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = mod  # dataclasses look their module up
+        spec.loader.exec_module(mod)
+    return mod.TinyEncoder()
+
+
 def _rank_fit(obs: Path, cfg: FinetuneConfig, run: Path, resume: bool, ctx: DistContext) -> None:
-    finetune(obs, cfg, run, encoder=TinyEncoder(), ctx=ctx, resume=resume)
+    finetune(obs, cfg, run, encoder=_tiny_encoder(), ctx=ctx, resume=resume)
 
 
 def _metrics(run: Path) -> list[dict]:
@@ -75,7 +91,7 @@ def test_shards_cover_the_batch_once(b, world):
 
 
 def test_sync_batchnorm_keeps_parameters_and_keys():
-    m = TinyEncoder()
+    m = _tiny_encoder()
     before = {k: v.clone() for k, v in m.state_dict().items()}
     params = [id(p) for p in m.parameters()]
     assert sync_batchnorm(m) == 3
@@ -86,7 +102,7 @@ def test_sync_batchnorm_keeps_parameters_and_keys():
     assert all(isinstance(x, nn.BatchNorm2d) for x in m.modules() if "Norm" in type(x).__name__)
     # without a process group a layer is the plain BatchNorm it was
     x = torch.randn(4, 3, 32, 32)
-    ref = TinyEncoder()
+    ref = _tiny_encoder()
     ref.train(), m.train()
     torch.testing.assert_close(m(x), ref(x))
 
@@ -107,7 +123,7 @@ def test_two_ranks_match_one_process(obs_dir, tmp_path, kw):
     if usable_cores() < 2:
         pytest.skip("needs 2 cores")
     cfg = _cfg(**kw)
-    finetune(obs_dir, cfg, tmp_path / "one", encoder=TinyEncoder())
+    finetune(obs_dir, cfg, tmp_path / "one", encoder=_tiny_encoder())
     launch(2, "cpu", functools.partial(_rank_fit, obs_dir, cfg, tmp_path / "two", False))
     _close_runs(tmp_path / "one", tmp_path / "two")
     summary = json.loads((tmp_path / "two" / "summary.json").read_text())
@@ -119,14 +135,14 @@ def test_a_single_process_run_resumes_with_two_ranks(obs_dir, tmp_path):
     if usable_cores() < 2:
         pytest.skip("needs 2 cores")
     cfg = _cfg()
-    finetune(obs_dir, cfg, tmp_path / "one", encoder=TinyEncoder())
+    finetune(obs_dir, cfg, tmp_path / "one", encoder=_tiny_encoder())
 
     def kill(epoch):
         if epoch == 2:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        finetune(obs_dir, cfg, tmp_path / "cut", encoder=TinyEncoder(), on_epoch_end=kill)
+        finetune(obs_dir, cfg, tmp_path / "cut", encoder=_tiny_encoder(), on_epoch_end=kill)
     launch(2, "cpu", functools.partial(_rank_fit, obs_dir, cfg, tmp_path / "cut", True))
     _close_runs(tmp_path / "one", tmp_path / "cut")
 
