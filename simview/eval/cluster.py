@@ -381,11 +381,22 @@ class RayRunner:
         )
         out = []
         for ref, row_refs in submitted:
-            for rows in ray.get(row_refs):
+            for rows in _get(ray, row_refs):
                 for r in rows:
                     cache.timings.add(r["home"], r["stage"], r["seconds"], r["cached"])
-            out.append(ray.get(ref))
+            out.append(_get(ray, ref))
         return out
+
+
+def _get(ray: ModuleType, refs: Any) -> Any:
+    """``ray.get``; a task's SimViewError comes back as the one line it was."""
+    try:
+        return ray.get(refs)
+    except ray.exceptions.RayTaskError as e:
+        cause = getattr(e, "cause", None)
+        if isinstance(cause, SimViewError):
+            raise SimViewError(str(cause)) from None
+        raise
 
 
 def _first_memory(job: HomeJob, plan_key: str) -> str:

@@ -46,7 +46,7 @@ def _strip(x):
 @pytest.mark.slow
 def test_ray_run_equals_the_sequential_run(tmp_path, monkeypatch, tiny_scene_dir):
     ray = pytest.importorskip("ray")
-    from simview.eval.cluster import RayRunner, shutdown
+    from simview.eval.cluster import RayRunner, _get, shutdown
 
     monkeypatch.setenv("SIMVIEW_WEIGHTS", str(tmp_path / "no-weights"))
     cfg = EvalConfig().replace(**TINY)
@@ -56,6 +56,9 @@ def test_ray_run_equals_the_sequential_run(tmp_path, monkeypatch, tiny_scene_dir
         with pytest.raises(SimViewError, match="no node"):
             RayRunner.connect(None, cpus_per_task=10_000)
         par = evaluate([tiny_scene_dir], tmp_path / "ray", cfg, runner=runner).results
+        # a task's SimViewError reaches the driver as its one line
+        with pytest.raises(SimViewError, match="^--ray 'nohost': expected HOST:PORT"):
+            _get(ray, ray.remote(check_address).remote("nohost"))
     finally:
         shutdown()
     assert not ray.is_initialized()
