@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from simview.cli.common import parse_size
+from simview.cli.scale import add_ray_flags, apply_device, make_runner
 from simview.errors import SimViewError
 from simview.eval.config import EvalConfig, demo_config, paper_config
 from simview.eval.report import markdown_tables
@@ -217,8 +218,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         in_range(args.voxel, "--voxel", 0.002, 0.5, unit="metres")
         non_negative(args.depth_noise, "--depth-noise")
         built = BuiltMapSettings(voxel=args.voxel, depth_noise=args.depth_noise)
+    apply_device(args)
+    runner = make_runner(args)
     outcome = evaluate(
-        args.homes, args.out, cfg, overwrite=args.overwrite, progress=_say, built_map=built
+        args.homes,
+        args.out,
+        cfg,
+        overwrite=args.overwrite,
+        progress=_say,
+        built_map=built,
+        runner=runner,
     )
     _print_outcome(outcome, t0)
     return 0
@@ -229,6 +238,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     cfg = demo_config(**_overrides(args))
+    apply_device(args)
+    runner = make_runner(args)
     outcome = run_demo(
         args.out,
         seeds=args.seeds,
@@ -237,6 +248,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         cfg=cfg,
         overwrite=args.overwrite,
         progress=_say,
+        runner=runner,
     )
     _print_outcome(outcome, t0)
     return 0
@@ -313,6 +325,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="with --map built: scale of the recorded depth's noise model (0 = exact; 1 = Kinect)",
     )
     _add_settings(p)
+    add_ray_flags(p)
     p.set_defaults(func=_cmd_evaluate)
 
     d = sub.add_parser(
@@ -344,4 +357,5 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--overwrite", action="store_true", help="use a non-empty directory that is not a demo's"
     )
     _add_settings(d)
+    add_ray_flags(d)
     d.set_defaults(func=_cmd_demo)

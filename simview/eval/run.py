@@ -66,7 +66,7 @@ from simview.eval.verification import ChargedMatcher, SubsetRanking, keypoint_su
 from simview.io import atomic_write
 from simview.memory.store import Memory
 
-__all__ = ["EvalOutcome", "evaluate"]
+__all__ = ["EvalOutcome", "HomeJob", "HomeRunner", "evaluate", "run_homes"]
 
 _MEMORY_FILES = ["header.json", "vectors.npy", "observations.parquet"]
 
@@ -94,6 +94,7 @@ def evaluate(
     timings: Timings | None = None,
     extra_settings: dict[str, Any] | None = None,
     built_map: BuiltMapSettings | None = None,
+    runner: HomeRunner | None = None,
 ) -> EvalOutcome:
     """Run the paper's evaluation on ``homes`` and write the report into ``out_dir``.
 
@@ -108,6 +109,8 @@ def evaluate(
         extra_settings: more settings to record in ``results.json`` (the demo's seeds).
         built_map: also build each home's map from its own RGB-D frames and score every method
             on it (:mod:`simview.eval.built`; ``results.json`` ``built_map``); None: not.
+        runner: runs every home's stages and scores (default :func:`run_homes`, one home after
+            the other here; :class:`simview.eval.cluster.RayRunner`: Ray tasks).
 
     Raises:
         SimViewError: bad homes, encoders listed twice or unknown, an existing report directory
@@ -127,12 +130,14 @@ def evaluate(
     built: list[BuiltHome] = []
     figures: dict[str, dict[str, str]] = {}
     try:
-        for i, home in enumerate(sources):
-            s, f = _evaluate_home(home, cache, cfg, run_plans, v_plans, n_plans, out, first=i == 0)
+        for s, f in (runner or run_homes)(
+            HomeJob(tuple(sources), cfg, tuple(run_plans), tuple(v_plans), tuple(n_plans), out),
+            cache,
+        ):
             scores.append(s)
             figures.update(f)
-            if built_map is not None:
-                built.append(evaluate_built(home, cache, cfg, built_map, run_plans))
+        if built_map is not None:
+            built = [evaluate_built(h, cache, cfg, built_map, run_plans) for h in sources]
         # Query conditions and the open set need every home's pool (other homes' objects).
         conditions = (
             evaluate_conditions(sources, cache, cfg, run_plans) if cfg.conditions.enabled else None
@@ -153,6 +158,43 @@ def evaluate(
     paths = write_report(results, out)
     paths["timings"] = _write_timings(out, cache.timings, cfg)
     return EvalOutcome(results, paths)
+
+
+@dataclass(frozen=True)
+class HomeJob:
+    """What a :data:`HomeRunner` needs to evaluate every home.
+
+    Attributes:
+        sources: the homes, in report order.
+        cfg: the run's settings.
+        run_plans: the methods run; v_plans: verification rows; n_plans: navigation methods.
+        report_dir: the report directory (figures are drawn into it).
+    """
+
+    sources: tuple[HomeSource, ...]
+    cfg: EvalConfig
+    run_plans: tuple[MethodPlan, ...]
+    v_plans: tuple[VerifyRowPlan, ...]
+    n_plans: tuple[NavMethodPlan, ...]
+    report_dir: Path
+
+    def home(self, i: int, cache: StageCache) -> tuple[HomeScores, dict[str, dict[str, str]]]:
+        """Every stage, score and figure of home ``i`` (its stages run or reused in ``cache``)."""
+        return _evaluate_home(
+            self.sources[i], cache, self.cfg, self.run_plans, self.v_plans, self.n_plans,
+            self.report_dir, first=i == 0,
+        )  # fmt: skip
+
+
+#: Runs a :class:`HomeJob`: (scores, figures) of each home in order, timings added to the cache.
+HomeRunner = Callable[[HomeJob, StageCache], list[tuple[HomeScores, dict[str, dict[str, str]]]]]
+
+
+def run_homes(
+    job: HomeJob, cache: StageCache
+) -> list[tuple[HomeScores, dict[str, dict[str, str]]]]:
+    """The default runner: each home here, one after the other."""
+    return [job.home(i, cache) for i in range(len(job.sources))]
 
 
 def _credits(sources: Sequence[HomeSource]) -> list[dict[str, Any]]:
