@@ -104,6 +104,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--max-points", type=int, default=None, help="visit a seeded random subset of N points"
     )
+    p.add_argument(
+        "--context",
+        type=float,
+        nargs="?",
+        const=2.0,
+        default=None,
+        metavar="FACTOR",
+        help="also write context crops grown FACTOR times the crop side (2.0 when no FACTOR)",
+    )
     p.set_defaults(func=_explore)
 
     q = sub.add_parser(
@@ -162,6 +171,7 @@ def _explore(args: argparse.Namespace) -> int:
         workers=args.workers,
         free_space=fs_cfg,
         crops=crop_cfg,
+        context=args.context,
     )
     # Fail fast, before loading the scene (nothing is created: the run is staged beside --out).
     check_output(args.out, overwrite=args.overwrite, marker=OBS_TABLE, owned=RUN_ENTRIES)

@@ -13,7 +13,11 @@ A memory directory (docs/contracts.md, memory) holds
 - ``header.json``: ``format_version`` (int), ``encoder``, ``encoder_spec``, ``weights``,
   ``weights_sha256``, ``preprocess``, ``dim``, ``simview_version``, ``sources`` (one entry per
   observation directory: ``path``, ``scene``, ``scene_dir``, ``free_space_dir``, ``n_obs``,
-  ``obs_id_offset``), ``dtype``, ``count``, ``n_instances``, ``precision``, ``created``.
+  ``obs_id_offset``), ``dtype``, ``count``, ``n_instances``, ``precision``, ``created``,
+  ``context_factor`` (a number when the memory holds context features, else null or absent);
+- ``context.npy`` (only when ``context_factor`` is set): (N, d) like ``vectors.npy``, row i the
+  feature of row i's context crop (:mod:`simview.observe.context`, :mod:`simview.memory.context`).
+  A memory written before context features existed has neither and loads as before.
 
 obs_ids stay unique when several observation directories are registered (at once or with
 ``append``): the obs_ids of source ``s`` are shifted by ``sources[s].obs_id_offset``
@@ -54,6 +58,9 @@ log = logging.getLogger(__name__)
 FORMAT_VERSION = 1
 #: Vector dtypes a memory may store.
 DTYPES = ("float32", "float16")
+
+#: The context features' file (present when the header's ``context_factor`` is set).
+CONTEXT_FILE = "context.npy"
 
 _BOUND_COLS = ("min_x", "min_y", "min_z", "max_x", "max_y", "max_z")
 
@@ -98,6 +105,7 @@ class MemoryHeader:
     n_instances: int
     sources: tuple[Source, ...]
     precision: str = "auto"
+    context_factor: float | None = None
     simview_version: str = __version__
     created: str = ""
     format_version: int = FORMAT_VERSION
@@ -185,6 +193,7 @@ class MemoryContents:
     source: np.ndarray
     source_obs_id: np.ndarray
     instances: dict[int, InstanceRecord]
+    context: np.ndarray | None = None
 
 
 def vec3(v: Any) -> tuple[float, float, float] | None:
@@ -221,6 +230,15 @@ def _write_files(m: MemoryContents, d: Path) -> None:
         np.save(f, np.ascontiguousarray(m.vectors, dtype=m.header.dtype))
         f.flush()
         os.fsync(f.fileno())
+    if (m.context is None) != (m.header.context_factor is None):
+        raise ValueError("context features and the header's context_factor go together")
+    if m.context is not None:
+        if m.context.shape != m.vectors.shape:
+            raise ValueError(f"context {m.context.shape} differs from vectors {m.vectors.shape}")
+        with open(d / CONTEXT_FILE, "wb") as f:
+            np.save(f, np.ascontiguousarray(m.context, dtype=m.header.dtype))
+            f.flush()
+            os.fsync(f.fileno())
     obs = pa.table(
         {
             "obs_id": pa.array(m.obs_id, pa.int64()),
@@ -283,6 +301,10 @@ def load_memory_dir(mem_dir: Path | str, *, mmap: bool = True) -> MemoryContents
         raise SimViewError(f"{hp}: not valid JSON ({e})") from None
     header = MemoryHeader.from_json(raw, d)
     vectors = _load_vectors(d / "vectors.npy", header, mmap)
+    context = None
+    if header.context_factor is not None:
+        validate.in_range(header.context_factor, f"{hp}: context_factor", 1, 8)
+        context = _load_vectors(d / CONTEXT_FILE, header, mmap)
     obs = _read_columns(d / "observations.parquet", _OBS_COLUMNS, header.count)
     ins = _read_columns(d / "instances.parquet", _INSTANCE_COLUMNS, None)
     op = d / "observations.parquet"
@@ -336,6 +358,7 @@ def load_memory_dir(mem_dir: Path | str, *, mmap: bool = True) -> MemoryContents
         source,
         np.asarray(obs["source_obs_id"].to_numpy(), np.int64),
         instances,
+        context,
     )
 
 

@@ -75,6 +75,8 @@ class ObservationSet:
         free_space_dir: the directory when it holds ``free_space.npy``, else None.
         fingerprint: sha256 of the table file and the crops' names and sizes
             (:func:`fingerprint`).
+        context: (n,) object str absolute context crop paths, None when the table has none.
+        context_factor: their growth factor (:mod:`simview.observe.context`), or None.
     """
 
     path: Path
@@ -87,6 +89,8 @@ class ObservationSet:
     scene_dir: str | None = None
     free_space_dir: str | None = None
     fingerprint: str | None = None
+    context: np.ndarray | None = None
+    context_factor: float | None = None
 
 
 def fingerprint(table_path: Path, crops: Sequence[str]) -> str:
@@ -114,7 +118,9 @@ def read_observations(obs_dir: Path | str) -> ObservationSet:
     """
     d = Path(obs_dir).expanduser().resolve()
     table = read_observation_table(
-        d, columns=("obs_id", "instance_id", "crop"), optional=("category",)
+        d,
+        columns=("obs_id", "instance_id", "crop"),
+        optional=("category", "context", "context_factor"),
     )
     where = table.path
     if table.num_rows == 0:
@@ -174,7 +180,19 @@ def read_observations(obs_dir: Path | str) -> ObservationSet:
         scene_dir = str(Path(scene_dir).expanduser().resolve())
     fs_dir = str(d) if (d / "free_space.npy").is_file() else None
     fp = fingerprint(table.path, crops.tolist())
-    return ObservationSet(d, obs_id, inst, cat, crops, records, scene, scene_dir, fs_dir, fp)
+    context, factor = None, None
+    if "context" in table.column_names and "context_factor" in table.column_names:
+        factors = set(table.values("context_factor"))
+        if len(factors) != 1 or None in factors:
+            raise SimViewError(f"{where}: context_factor must be one value for every row")
+        factor = float(factors.pop())  # type: ignore[arg-type]
+        context = np.asarray([str(c.resolve()) for c in table.files("context")], object)
+        for c in context:
+            if not Path(c).is_file():
+                raise SimViewError(f"{where}: context crop file {c} does not exist")
+    return ObservationSet(
+        d, obs_id, inst, cat, crops, records, scene, scene_dir, fs_dir, fp, context, factor
+    )
 
 
 class Memory:
@@ -194,6 +212,8 @@ class Memory:
         instances: instance id → :class:`InstanceRecord` (every instance of the map).
         segment_starts: (K,) int64 first row of each instance with vectors.
         segment_ids: (K,) int32 instance id of each segment.
+        context: (N, d) context features (row i: row i's context crop), or None
+            (:mod:`simview.memory.context`); ``header.context_factor`` is their growth factor.
     """
 
     def __init__(
@@ -206,8 +226,13 @@ class Memory:
         source: np.ndarray,
         source_obs_id: np.ndarray,
         instances: dict[int, InstanceRecord],
+        context: np.ndarray | None = None,
     ) -> None:
         n = len(vectors)
+        if (context is None) != (header.context_factor is None):
+            raise SimViewError("context features and the header's context_factor go together")
+        if context is not None and context.shape != vectors.shape:
+            raise SimViewError(f"context must be {vectors.shape}, got {context.shape}")
         if vectors.ndim != 2 or vectors.shape[1] != header.dim:
             raise SimViewError(f"vectors must be (N, {header.dim}), got {vectors.shape}")
         if not all(len(a) == n for a in (obs_id, instance_id, crop, source, source_obs_id)):
@@ -222,6 +247,7 @@ class Memory:
         self.source = source
         self.source_obs_id = source_obs_id
         self.instances = instances
+        self.context = context
         change = np.r_[True, instance_id[1:] != instance_id[:-1]] if n else np.zeros(0, bool)
         self.segment_starts = np.flatnonzero(change).astype(np.int64)
         self.segment_ids = instance_id[self.segment_starts].astype(np.int32)
@@ -292,8 +318,12 @@ class Memory:
         precision: str = "auto",
         dtype: str = "float32",
         progress: bool = False,
+        context: bool = True,
     ) -> Memory:
         """Embed every crop of one or more observation directories.
+
+        When every directory has context crops (``simview explore --context``) of one factor
+        and ``context`` is true, they are embedded too, as the memory's context features.
 
         Args:
             obs_dirs: observation directories (docs/contracts.md), all of the same scene.
@@ -305,6 +335,7 @@ class Memory:
             precision: ``"auto"``, ``"fp32"`` or ``"bf16"``.
             dtype: stored vector dtype, ``"float32"`` or ``"float16"``.
             progress: show a progress bar while embedding.
+            context: embed the context crops when the directories have them.
 
         Raises:
             SimViewError: on a bad observation directory, an empty table or mixed scenes.
@@ -313,6 +344,10 @@ class Memory:
             raise SimViewError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
         sig = encoding.signature_of(encoder)
         sets = _read_all(obs_dirs)
+        factors = {s.context_factor for s in sets}
+        factor = factors.pop() if context and len(factors) == 1 else None
+        if context and factor is None and any(s.context is not None for s in sets):
+            log.warning("context crops are left out: not every directory has them at one factor")
         header = MemoryHeader(
             encoder=sig.name,
             encoder_spec=encoder_spec or sig.name,
@@ -325,6 +360,7 @@ class Memory:
             n_instances=0,
             sources=(),
             precision=precision,
+            context_factor=factor,
         )
         empty = cls(
             header,
@@ -335,6 +371,7 @@ class Memory:
             np.zeros(0, np.int32),
             np.zeros(0, np.int64),
             {},
+            None if factor is None else np.zeros((0, sig.dim), dtype),
         )
         return empty._extend(sets, encoder, batch_size, precision, progress)
 
@@ -349,9 +386,12 @@ class Memory:
     ) -> Memory:
         """A new memory with the observations of more directories added.
 
+        A memory with context features needs context crops of the same factor in every new
+        directory.
+
         Raises:
             SimViewError: when ``encoder`` differs from the memory's, a directory is already in
-                the memory, or the scenes differ.
+                the memory, the scenes differ, or context crops are missing.
         """
         self.check_encoder(encoder)
         sets = _read_all(obs_dirs)
@@ -364,6 +404,12 @@ class Memory:
                 raise SimViewError(
                     f"{s.path} holds the same observations as {prints[s.fingerprint]}, which is "
                     "already registered in this memory (a copy?); nothing appended"
+                )
+            f = self.header.context_factor
+            if f is not None and (s.context is None or s.context_factor != f):
+                raise SimViewError(
+                    f"{s.path} has no context crops of factor {f:g}, which this memory holds; "
+                    f"explore it again with `simview explore --context {f:g}`"
                 )
         return self._extend(sets, encoder, batch_size, precision, progress)
 
@@ -394,6 +440,13 @@ class Memory:
                 f"({len(crops)}, {self.header.dim})"
             )
         encoding.check_unit_rows(vec, "embedded features")
+        ctx_vec = None
+        if self.context is not None:
+            paths = [p for s in sets if s.context is not None for p in s.context]
+            ctx_vec = encoding.embed(
+                encoder, paths, batch_size=batch_size, precision=precision, progress=progress
+            )
+            encoding.check_unit_rows(ctx_vec, "embedded context features")
         sources = list(self.header.sources)
         next_id = int(self.obs_id.max()) + 1 if len(self) else 0
         ids, src_idx = [], []
@@ -438,6 +491,11 @@ class Memory:
             np.concatenate([self.source, *src_idx])[order],
             np.concatenate([self.source_obs_id, *[s.obs_id for s in sets]])[order],
             instances,
+            None
+            if self.context is None or ctx_vec is None
+            else np.ascontiguousarray(
+                np.concatenate([np.asarray(self.context), ctx_vec.astype(dtype)])[order]
+            ),
         )
 
     # ------------------------------------------------------------------ persistence
@@ -457,6 +515,7 @@ class Memory:
                 self.source,
                 self.source_obs_id,
                 self.instances,
+                self.context,
             ),
             out_dir,
         )
@@ -484,6 +543,7 @@ class Memory:
             c.source,
             c.source_obs_id,
             c.instances,
+            c.context,
         )
 
 

@@ -27,6 +27,7 @@ import numpy as np
 
 from simview import validate
 from simview.errors import SimViewError
+from simview.observe.context import context_box, context_crop
 from simview.observe.crops import CropConfig, crop_square, detect
 from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_floors
 from simview.observe.table import ObservationRecord, ObservationWriter, instances_json, write_png
@@ -60,6 +61,8 @@ class ExploreConfig:
             ``seed``; ranges in :class:`simview.render.PhotoVariation`).
         free_space: robot / grid parameters.
         crops: crop filters.
+        context: also write each crop's context crop (``context/*.png``,
+            :mod:`simview.observe.context`) grown by this factor; None (default) writes none.
     """
 
     spacing: float = 0.30
@@ -77,9 +80,12 @@ class ExploreConfig:
     photo_variation: bool = True
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
     crops: CropConfig = field(default_factory=CropConfig)
+    context: float | None = None
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one clear line."""
+        if self.context is not None:
+            validate.in_range(self.context, "--context", 1, 8, unit="times the crop side")
         if self.lighting not in LIGHTING_MODES:
             raise SimViewError(
                 f"lighting must be one of {', '.join(LIGHTING_MODES)}, got {self.lighting!r}"
@@ -241,13 +247,17 @@ def _do_frame(task: FrameTask) -> list[ObservationRecord]:
     # colour (the costly part when lit) only the pixels the crops read
     mask = np.zeros(traced.instance.shape, bool)
     for det in dets:
-        x0, y0, x1, y1 = det.square
+        x0, y0, x1, y1 = det.square if cfg.context is None else context_box(det.bbox, cfg.context)
         mask[max(y0, 0) : max(y1, 0), max(x0, 0) : max(x1, 0)] = True
     rgb = r.colour(traced, seed=frame_seed(cfg, task.frame_id), mask=mask)
     recs = []
     for det in dets:
         rel = f"crops/{task.frame_id:06d}_{det.instance_id}.png"
         write_png(out_dir / rel, crop_square(rgb, det.square), cfg.compress_level)
+        ctx = None
+        if cfg.context is not None:
+            ctx = f"context/{task.frame_id:06d}_{det.instance_id}.png"
+            write_png(out_dir / ctx, context_crop(rgb, det.bbox, cfg.context), cfg.compress_level)
         recs.append(
             ObservationRecord(
                 instance_id=det.instance_id,
@@ -263,6 +273,8 @@ def _do_frame(task: FrameTask) -> list[ObservationRecord]:
                 mask_area=det.mask_area,
                 truncated=det.truncated,
                 crop=rel,
+                context=ctx,
+                context_factor=cfg.context,
             )
         )
     return recs
@@ -324,6 +336,8 @@ def explore(
     writer = ObservationWriter(out_dir, overwrite=overwrite, compress_level=cfg.compress_level)
     try:
         out = writer.dir
+        if cfg.context is not None:
+            (out / "context").mkdir()
         if free_space is None:
             floors = compute_floors(scene, cfg.free_space)
         elif isinstance(free_space, FreeSpace):

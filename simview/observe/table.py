@@ -32,6 +32,7 @@ from simview.io import StagedDir, atomic_path, write_json, write_png
 from simview.scene.types import Scene
 
 __all__ = [
+    "CONTEXT_COLUMNS",
     "OBS_SCHEMA",
     "OBS_TABLE",
     "QUERY_SCHEMA",
@@ -84,6 +85,10 @@ OBS_SCHEMA = pa.schema(
         ("crop", pa.string()),
     ]
 )
+#: Optional columns of ``observations.parquet`` (after :data:`OBS_SCHEMA`'s, all or none):
+#: ``context`` the context crop's path (``context/*.png``), ``context_factor`` its growth of
+#: the square crop's side (:mod:`simview.observe.context`). Tables without them still load.
+CONTEXT_COLUMNS = pa.schema([("context", pa.string()), ("context_factor", pa.float32())])
 #: Columns of ``queries.parquet``: the observation columns plus these three.
 QUERY_SCHEMA = pa.schema(
     [
@@ -108,6 +113,7 @@ RUN_FILES = (
     "free_space_*.png",
     "crops/*.png",
     "images/*.png",
+    "context/*.png",
 )
 
 
@@ -131,6 +137,8 @@ class ObservationRecord:
         crop: crop PNG path relative to the directory.
         visibility: unoccluded fraction of the object's pixels (queries only).
         image: full goal image path relative to the directory (queries only).
+        context: context crop PNG path relative to the directory, or None.
+        context_factor: the context crop's growth factor (None without a context crop).
     """
 
     instance_id: int
@@ -148,6 +156,8 @@ class ObservationRecord:
     crop: str
     visibility: float | None = None
     image: str | None = None
+    context: str | None = None
+    context_factor: float | None = None
 
 
 def records_to_table(records: Sequence[ObservationRecord], *, queries: bool = False) -> pa.Table:
@@ -180,6 +190,13 @@ def records_to_table(records: Sequence[ObservationRecord], *, queries: bool = Fa
         cols["visibility"] = [r.visibility for r in records]
         cols["image"] = [r.image for r in records]
         schema = QUERY_SCHEMA
+    with_context = [r.context is not None for r in records]
+    if any(with_context):
+        if not all(with_context) or any(r.context_factor is None for r in records):
+            raise ValueError("either every record has a context crop and factor or none has")
+        cols["context"] = [r.context for r in records]
+        cols["context_factor"] = [r.context_factor for r in records]
+        schema = pa.schema([*schema, *CONTEXT_COLUMNS])
     arrays = [pa.array(cols[f.name], type=f.type) for f in schema]
     return pa.Table.from_arrays(arrays, schema=schema)
 
@@ -279,7 +296,7 @@ def _locate(path: str | os.PathLike[str], names: Sequence[str]) -> tuple[Path, P
 
 
 #: Columns holding file paths relative to the table's directory.
-PATH_COLUMNS = ("crop", "image")
+PATH_COLUMNS = ("crop", "image", "context")
 
 
 def check_inside(d: Path, rels: Sequence[object], table: Path, column: str) -> None:
@@ -442,6 +459,7 @@ RUN_ENTRIES = (
     "free_space_*.png",
     "crops",
     "images",
+    "context",
 )
 
 
@@ -501,6 +519,7 @@ class ObservationWriter:
     def write_crop(self, name: str, image: np.ndarray, folder: str = "crops") -> str:
         """Write ``folder/name.png``; returns the path relative to the directory."""
         rel = f"{folder}/{name}.png"
+        (self.dir / folder).mkdir(exist_ok=True)
         write_png(self.dir / rel, image, self.compress_level)
         return rel
 
@@ -525,7 +544,7 @@ class ObservationWriter:
         """
         try:
             for r in self.records:
-                for rel in (r.crop, r.image):
+                for rel in (r.crop, r.image, r.context):
                     if rel is not None and not (self.dir / rel).is_file():
                         raise SimViewError(
                             f"crop {self.out / rel} is missing; the run did not finish"

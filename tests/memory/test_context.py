@@ -1,0 +1,189 @@
+"""Object + context retrieval: identical objects in different surroundings (memory.context)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from memory_helpers import FakeEncoder
+
+from simview.errors import SimViewError
+from simview.memory import context as mctx
+from simview.memory.store import Memory
+from simview.observe.context import context_crop
+from simview.observe.crops import crop_square, square_box
+
+
+def twin_scene():
+    """Two identical red chairs (ids 2, 3): one before a blue wall, one before a green one."""
+    from simview.scene.builder import MeshBuilder
+    from simview.scene.types import Material
+
+    b = MeshBuilder("twins")
+    grey = b.add_material(Material(np.array([128, 128, 128], np.uint8)))
+    red = b.add_material(Material(np.array([200, 40, 40], np.uint8)))
+    blue = b.add_material(Material(np.array([30, 50, 220], np.uint8)))
+    green = b.add_material(Material(np.array([30, 200, 50], np.uint8)))
+    floor = b.add_instance("floor", region=0)
+    b.add_box((0, -0.05, 0), (8, 0.1, 8), floor, grey)
+    for x in (-1.2, 1.2):
+        chair = b.add_instance("chair", region=0)
+        b.add_box((x, 0.45, -2.0), (0.5, 0.9, 0.5), chair, red)
+    wall = b.add_instance("wall", region=0)
+    b.add_box((-2.0, 1.5, -3.0), (4.0, 3.0, 0.1), wall, blue)
+    b.add_box((2.0, 1.5, -3.0), (4.0, 3.0, 0.1), wall, green)
+    return b.build()
+
+
+def _frame(bg: tuple[int, int, int], at: tuple[int, int]) -> tuple[np.ndarray, tuple]:
+    """A 120 x 160 frame: background colour, a grey floor band and one red 30 x 30 'chair'.
+
+    The chair fills its square crop, so the tight crops of the two chairs are equal pictures.
+    """
+    rgb = np.zeros((120, 160, 3), np.uint8)
+    rgb[:] = bg
+    rgb[90:] = (128, 128, 128)
+    x, y = at
+    rgb[y : y + 30, x : x + 30] = (200, 40, 40)
+    return rgb, (x, y, x + 30, y + 30)
+
+
+def test_tight_crops_tie_context_separates() -> None:
+    enc = FakeEncoder()
+    rows = []  # (instance, object crop, context crop)
+    for iid, bg in ((1, (30, 50, 220)), (2, (30, 200, 50))):
+        for at in ((40, 62), (90, 60), (70, 61)):
+            rgb, box = _frame(bg, at)
+            rows.append((iid, crop_square(rgb, square_box(box)), context_crop(rgb, box, 2.0)))
+    obj = enc.features([r[1] for r in rows])
+    ctx = enc.features([r[2] for r in rows])
+    mem = _memory(obj, ctx, np.array([r[0] for r in rows]))
+    # a new photo of instance 1 (blue surroundings) from elsewhere in the frame
+    rgb, box = _frame((30, 50, 220), (60, 58))
+    q = enc.features([crop_square(rgb, square_box(box))])
+    qc = enc.features(mctx.query_context_crops([rgb], [box], 2.0))
+    s0, _ = mctx.context_scores(mem, q, qc, 0.0)
+    assert s0[0, 0] == pytest.approx(s0[0, 1], abs=1e-6)  # the tight crops tie
+    r = mctx.rank_with_context(mem, q, qc, 0.5, ranked=2)
+    assert r.ids[0].tolist() == [1, 2]
+    assert r.scores[0, 0] > r.scores[0, 1] + 0.05
+    # the best row of the winner is one of its own views
+    assert mem.instance_id[r.best_row[0, 0]] == 1
+
+
+def _memory(obj: np.ndarray, ctx: np.ndarray, inst: np.ndarray) -> Memory:
+    from dataclasses import replace
+
+    from memory_helpers import make_memory
+
+    m = make_memory(obj, inst)
+    order = np.lexsort((np.arange(len(inst)), inst))
+    return Memory(
+        replace(m.header, context_factor=2.0),
+        m.vectors,
+        m.obs_id,
+        m.instance_id,
+        m.crop,
+        m.source,
+        m.source_obs_id,
+        m.instances,
+        ctx[order],
+    )
+
+
+def test_scores_equal_brute_force() -> None:
+    rng = np.random.default_rng(0)
+    from memory_helpers import unit_rows
+
+    inst = rng.integers(1, 6, 40)
+    obj, ctx = unit_rows(rng, 40, 16), unit_rows(rng, 40, 16)
+    mem = _memory(obj, ctx, inst)
+    q, qc = unit_rows(rng, 7, 16), unit_rows(rng, 7, 16)
+    for w in (0.0, 0.3, 1.0):
+        s, best = mctx.context_scores(mem, q, qc, w)
+        full = (1 - w) * q @ np.asarray(mem.vectors).T + w * qc @ np.asarray(mem.context).T
+        for k, iid in enumerate(mem.segment_ids):
+            rows = np.flatnonzero(mem.instance_id == iid)
+            np.testing.assert_allclose(s[:, k], full[:, rows].max(axis=1), rtol=1e-5, atol=1e-6)
+            assert np.all(np.isin(best[:, k], rows))
+            np.testing.assert_allclose(full[np.arange(7), best[:, k]], s[:, k], atol=1e-5)
+
+
+def test_without_context_is_refused() -> None:
+    from memory_helpers import make_memory, unit_rows
+
+    rng = np.random.default_rng(1)
+    mem = make_memory(unit_rows(rng, 6, 8), np.array([1, 1, 2, 2, 3, 3]))
+    with pytest.raises(SimViewError, match="no context features"):
+        mctx.context_scores(mem, unit_rows(rng, 1, 8), unit_rows(rng, 1, 8), 0.5)
+
+
+def test_calibrate_picks_context_when_twins(tmp_path) -> None:
+    """Memory views of twins: object features equal, context differs -> weight > 0."""
+    rng = np.random.default_rng(2)
+    from memory_helpers import unit_rows
+
+    base = unit_rows(rng, 1, 16)
+    inst = np.repeat([1, 2, 3], 6)
+    obj = np.repeat(base, 18, axis=0) + 0.01 * rng.standard_normal((18, 16))
+    obj /= np.linalg.norm(obj, axis=1, keepdims=True)
+    centres = unit_rows(rng, 3, 16)
+    ctx = centres[inst - 1] + 0.2 * rng.standard_normal((18, 16))
+    ctx /= np.linalg.norm(ctx, axis=1, keepdims=True)
+    mem = _memory(obj.astype(np.float32), ctx.astype(np.float32), inst)
+    xz = np.c_[np.arange(18) * 2.0, np.zeros(18)]  # every view 2 m from the others
+    cal = mctx.calibrate(mem, camera_xz=xz, exclude_m=1.0)
+    assert cal.weight > 0
+    assert cal.mrr[cal.weights.index(cal.weight)] > cal.mrr[0]
+    # context that says nothing: object features separate, contexts are noise
+    obj2 = unit_rows(rng, 3, 16)[inst - 1] + 0.05 * rng.standard_normal((18, 16))
+    obj2 /= np.linalg.norm(obj2, axis=1, keepdims=True)
+    mem2 = _memory(obj2.astype(np.float32), unit_rows(rng, 18, 16), inst)
+    assert mctx.calibrate(mem2, camera_xz=xz).weight <= 0.3
+
+
+def test_explored_twins_memory_roundtrip(tmp_path, fake_models) -> None:
+    """Explore a scene of twin chairs with context, register, save, load, rank held-out views."""
+    from simview.observe.crops import CropConfig
+    from simview.observe.explore import ExploreConfig, explore
+    from simview.observe.freespace import FreeSpaceConfig
+    from simview.observe.table import read_observations
+    from simview.scene.hm3d_io import load_scene, write_scene
+
+    scene_dir = write_scene(twin_scene(), tmp_path / "scene")
+    scene = load_scene(scene_dir)
+    cfg = ExploreConfig(
+        spacing=0.8,
+        headings=8,
+        width=96,
+        height=72,
+        workers=1,
+        lighting="flat" if "flat" in _modes() else _modes()[0],
+        photo_variation=False,
+        free_space=FreeSpaceConfig(cell=0.1),
+        crops=CropConfig(min_area=30, min_side=5),
+        context=2.0,
+    )
+    res = explore(scene, tmp_path / "obs", cfg, scene_dir=scene_dir)
+    t = read_observations(res.out_dir, check_crops=True)
+    assert {"context", "context_factor"} <= set(t.column_names)
+    assert all(p.is_file() for p in t.files("context"))
+    mem = Memory.build(res.out_dir, FakeEncoder("fake"), encoder_spec="fake")
+    assert mem.context is not None and mem.header.context_factor == 2.0
+    mem.save(tmp_path / "mem")
+    back = Memory.load(tmp_path / "mem")
+    assert back.context is not None
+    np.testing.assert_array_equal(np.asarray(back.context), np.asarray(mem.context))
+    no_ctx = Memory.build(res.out_dir, FakeEncoder("fake"), encoder_spec="fake", context=False)
+    assert no_ctx.context is None and no_ctx.header.context_factor is None
+    no_ctx.save(tmp_path / "mem0")
+    assert Memory.load(tmp_path / "mem0").context is None
+    chairs = [i for i, ins in scene.instances.items() if ins.category == "chair"]
+    assert len(chairs) == 2 and set(chairs) <= set(mem.segment_ids.tolist())
+    cal = mctx.calibrate(back, exclude_m=0.5)
+    assert 0.0 <= cal.weight <= 1.0 and cal.queries > 0
+
+
+def _modes() -> tuple[str, ...]:
+    from simview.render import LIGHTING_MODES
+
+    return tuple(LIGHTING_MODES)
