@@ -54,6 +54,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--max-per-instance", type=int, default=None, help="subsample observations per instance"
     )
+    p.add_argument(
+        "--context",
+        action="store_true",
+        help="also train on the context crops (explore --context), labelled with their instance",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"), help="device")
     p.add_argument(
@@ -81,6 +86,7 @@ def _finetune(args: argparse.Namespace) -> int:
         cached=args.cached,
         bank_size=args.bank_size,
         max_per_instance=args.max_per_instance,
+        context=args.context,
         seed=args.seed,
         precision=args.precision,
         device=args.device,

@@ -31,8 +31,10 @@ from pathlib import Path
 import numpy as np
 
 from simview.errors import SimViewError
+from simview.memory.retrieve import ObservationHit, RankedInstance, Ranking
 from simview.memory.store import Memory
 from simview.observe.context import context_crop
+from simview.observe.crops import crop_square, square_box
 from simview.observe.table import read_observations
 
 log = logging.getLogger(__name__)
@@ -43,8 +45,10 @@ __all__ = [
     "ContextRanking",
     "calibrate",
     "context_scores",
+    "photo_views",
     "query_context_crops",
     "rank_with_context",
+    "retrieve_with_context",
 ]
 
 #: Context weights tried by :func:`calibrate`.
@@ -303,4 +307,73 @@ def query_context_crops(
     for im, b in zip(images, boxes, strict=True):
         x0, y0, x1, y1 = (int(v) for v in b)
         out.append(context_crop(im, (x0, y0, x1, y1), factor))
+    return out
+
+
+def photo_views(
+    images: Sequence[np.ndarray], boxes: Sequence[tuple[int, int, int, int]], factor: float
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The square object crop and the context crop of each photo around its object's box.
+
+    Cut as the memory's were (:func:`simview.observe.crops.crop_square` of the square box, and
+    :func:`simview.observe.context.context_crop`), so a whole photo with a known (or detected)
+    box is queried the same way as the stored observations.
+    """
+    ctx = query_context_crops(images, boxes, factor)
+    obj = []
+    for im, b in zip(images, boxes, strict=True):
+        x0, y0, x1, y1 = (int(v) for v in b)
+        obj.append(crop_square(im, square_box((x0, y0, x1, y1))))
+    return obj, ctx
+
+
+def retrieve_with_context(
+    memory: Memory,
+    q_obj: np.ndarray,
+    q_ctx: np.ndarray,
+    weight: float,
+    *,
+    top_k: int = 5,
+    n_instances: int | None = None,
+) -> list[Ranking]:
+    """:func:`simview.memory.retrieve.retrieve`'s records, ranked by the combined score.
+
+    Instances by decreasing ``m_i`` (ties: lower id first), each with its best view's obs_id
+    and crop; ``observations`` are the ``top_k`` stored views with the highest combined score.
+    """
+    if top_k < 1:
+        raise SimViewError(f"top_k must be >= 1, got {top_k}")
+    k = len(memory.segment_ids) if n_instances is None else max(1, int(n_instances))
+    r = rank_with_context(memory, q_obj, q_ctx, weight, ranked=k)
+    cats = dict(zip(memory.segment_ids.tolist(), memory.segment_categories.tolist(), strict=True))
+    pos = dict(zip(memory.segment_ids.tolist(), memory.segment_positions.tolist(), strict=True))
+    vec = np.asarray(memory.vectors, np.float32)
+    cv = np.asarray(memory.context, np.float32)
+    out = []
+    for i in range(len(r.ids)):
+        ranked = []
+        for iid, sc, row in zip(r.ids[i], r.scores[i], r.best_row[i], strict=True):
+            if iid < 0:
+                break
+            p = pos[int(iid)]
+            ranked.append(
+                RankedInstance(
+                    int(iid),
+                    str(cats[int(iid)]),
+                    float(sc),
+                    int(memory.obs_id[row]),
+                    str(memory.crop[row]),
+                    None if np.isnan(p[0]) else (float(p[0]), float(p[1]), float(p[2])),
+                )
+            )
+        rows = (1.0 - weight) * (vec @ q_obj[i]) + weight * (cv @ q_ctx[i])
+        near = np.argsort(-rows, kind="stable")[:top_k]
+        hits = tuple(
+            ObservationHit(
+                int(memory.obs_id[j]), int(memory.instance_id[j]), float(rows[j]),
+                str(memory.crop[j]),
+            )
+            for j in near
+        )  # fmt: skip
+        out.append(Ranking(tuple(ranked), hits))
     return out

@@ -119,6 +119,8 @@ def answer_queries(
     precision: str = "auto",
     verify: VerifyConfig | None = None,
     matcher: Matcher | None = None,
+    boxes: Sequence[tuple[int, int, int, int]] | None = None,
+    context_weight: float | None = None,
 ) -> list[QueryAnswer]:
     """Retrieve the instance for each query image.
 
@@ -138,6 +140,10 @@ def answer_queries(
             retrieved for it; the answer keeps ``n_instances`` of them.
         matcher: the keypoint matcher for ``verify`` (default: a new
             :class:`~simview.verify.keypoints.KeypointMatcher`).
+        boxes: the object's box (x0, y0, x1, y1) in each image, which is then a whole photo:
+            its square crop is the query and, when the memory has context features, its
+            context crop too (:mod:`simview.memory.context`).
+        context_weight: the context weight w (default: calibrated on the memory).
 
     Returns:
         One answer per image, in order.
@@ -157,6 +163,13 @@ def answer_queries(
         encoder = memory_encoder(memory, weights)
     else:
         memory.check_encoder(encoder)
+    if boxes is not None:
+        if verify is not None:
+            raise SimViewError("verification of whole-photo queries with boxes is not supported")
+        return _answer_photos(
+            memory, images, decoded, boxes, encoder, top_k, n_instances, batch_size, precision,
+            context_weight,
+        )  # fmt: skip
     t0 = time.perf_counter()
     q = encoding.embed(
         encoder, [rgb for _, rgb in decoded], batch_size=batch_size, precision=precision
@@ -181,3 +194,37 @@ def answer_queries(
         QueryAnswer(str(img), r, float(sec))
         for img, r, sec in zip(images, rankings, seconds, strict=True)
     ]
+
+
+def _answer_photos(
+    memory: Memory,
+    images: Sequence[Path | str],
+    decoded: list[tuple[Path, np.ndarray]],
+    boxes: Sequence[tuple[int, int, int, int]],
+    encoder: Encoder,
+    top_k: int,
+    n_instances: int | None,
+    batch_size: int,
+    precision: str,
+    context_weight: float | None,
+) -> list[QueryAnswer]:
+    """Whole photos with known boxes: object crop, and context when the memory has it."""
+    from simview.memory import context as mctx
+
+    if len(boxes) != len(decoded):
+        raise SimViewError(f"{len(decoded)} query images but {len(boxes)} boxes")
+    t0 = time.perf_counter()
+    rgbs = [rgb for _, rgb in decoded]
+    factor = memory.header.context_factor
+    obj, ctx = mctx.photo_views(rgbs, boxes, factor if factor is not None else 1.0)
+    q = encoding.embed(encoder, obj, batch_size=batch_size, precision=precision)
+    if memory.context is None:
+        rankings = retrieve(memory, q, top_k=top_k, n_instances=n_instances, encoder=encoder)
+    else:
+        qc = encoding.embed(encoder, ctx, batch_size=batch_size, precision=precision)
+        w = mctx.calibrate(memory).weight if context_weight is None else context_weight
+        rankings = mctx.retrieve_with_context(
+            memory, q, qc, w, top_k=top_k, n_instances=n_instances
+        )
+    per = (time.perf_counter() - t0) / max(len(rgbs), 1)
+    return [QueryAnswer(str(img), r, per) for img, r in zip(images, rankings, strict=True)]

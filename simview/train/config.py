@@ -34,6 +34,8 @@ class FinetuneConfig:
         cached: precompute the frozen part on a bank of views (None = on for partial presets).
         bank_size: A, augmented views per crop in the bank (8).
         max_per_instance: keep at most this many observations per instance (seeded), or None.
+        context: also train on each kept observation's context crop (``simview explore
+            --context``) as one more crop labelled with its instance id; False is the paper.
         seed: seed of every random choice (subsample, heads init, views, order).
         precision: ``auto`` (bf16 autocast where the hardware has fast bf16), ``bf16`` or ``fp32``.
         channels_last: channels-last memory format (on CPU it makes the depthwise-conv
@@ -56,6 +58,7 @@ class FinetuneConfig:
     cached: bool | None = None
     bank_size: int = 8
     max_per_instance: int | None = None
+    context: bool = False
     seed: int = 0
     precision: str = "auto"
     channels_last: bool = True

@@ -60,6 +60,7 @@ class ObsRow:
     obs_id: int
     instance_id: int
     crop: Path
+    context: Path | None = None
 
 
 def read_observations(obs_dir: Path) -> list[ObsRow]:
@@ -75,11 +76,29 @@ def read_observations(obs_dir: Path) -> list[ObsRow]:
         SimViewError: when the table is missing, lacks a needed column or names a crop outside
             its directory (:func:`simview.observe.table.read_observations`).
     """
-    table = observe_table.read_observations(obs_dir, columns=("obs_id", "instance_id", "crop"))
+    table = observe_table.read_observations(
+        obs_dir, columns=("obs_id", "instance_id", "crop"), optional=("context",)
+    )
     ids, insts = table.array("obs_id", np.int64).tolist(), table.array("instance_id").tolist()
+    ctx = table.files("context") if "context" in table.column_names else [None] * len(ids)
     return [
-        ObsRow(int(o), int(i), c) for o, i, c in zip(ids, insts, table.files("crop"), strict=True)
+        ObsRow(int(o), int(i), c, x)
+        for o, i, c, x in zip(ids, insts, table.files("crop"), ctx, strict=True)
     ]
+
+
+def with_context(rows: list[ObsRow], where: Path) -> list[ObsRow]:
+    """The rows followed by one row per context crop (same obs_id and instance id).
+
+    Raises:
+        SimViewError: when the observations have no context crops.
+    """
+    if any(r.context is None for r in rows):
+        raise SimViewError(
+            f"{where} has no context crops; explore with `simview explore --context` or train "
+            "without --context"
+        )
+    return rows + [ObsRow(r.obs_id, r.instance_id, r.context) for r in rows if r.context]
 
 
 def subsample(rows: list[ObsRow], max_per_instance: int | None, seed: int) -> list[ObsRow]:

@@ -34,7 +34,14 @@ from simview.models import FINETUNE_FORMAT, Encoder, build_encoder
 from simview.train.augment import BatchAugment
 from simview.train.cache import FeatureBank, build_bank
 from simview.train.config import RESUME_FREE, FinetuneConfig
-from simview.train.data import CropSet, PairSampler, load_crops, read_observations, subsample
+from simview.train.data import (
+    CropSet,
+    PairSampler,
+    load_crops,
+    read_observations,
+    subsample,
+    with_context,
+)
 from simview.train.losses import SimViewTask
 from simview.train.model import SimViewModel
 from simview.train.presets import get_preset
@@ -187,6 +194,8 @@ def finetune(
     obs_dir, run_dir = Path(obs_dir), Path(run_dir)
     # the observations are read first: a bad input is refused before anything is written
     rows = subsample(read_observations(obs_dir), cfg.max_per_instance, cfg.seed)
+    if cfg.context:
+        rows = with_context(rows, obs_dir)
     prepare_out_dir(run_dir, reuse=True, what="run directory")
     lock = output_lock(run_dir, "run directory").acquire()
     try:

@@ -187,3 +187,41 @@ def _modes() -> tuple[str, ...]:
     from simview.render import LIGHTING_MODES
 
     return tuple(LIGHTING_MODES)
+
+
+def test_answer_whole_photos_with_boxes(tmp_path, fake_models) -> None:
+    """``answer_queries(boxes=...)``: whole photos with boxes; context picks the right twin."""
+    from dataclasses import replace
+
+    from memory_helpers import make_memory
+
+    from simview.io import write_png
+    from simview.memory import encoding
+    from simview.memory.query import answer_queries
+
+    enc = FakeEncoder()
+    rows = []
+    for iid, bg in ((1, (30, 50, 220)), (2, (30, 200, 50))):
+        for at in ((40, 62), (90, 60)):
+            rgb, box = _frame(bg, at)
+            rows.append((iid, crop_square(rgb, square_box(box)), context_crop(rgb, box, 2.0)))
+    inst = np.array([r[0] for r in rows])
+    obj, ctx = enc.features([r[1] for r in rows]), enc.features([r[2] for r in rows])
+    m = make_memory(obj, inst, signature=encoding.signature_of(enc))
+    mem = Memory(
+        replace(m.header, context_factor=2.0), m.vectors, m.obs_id, m.instance_id, m.crop,
+        m.source, m.source_obs_id, m.instances, ctx,
+    )  # fmt: skip
+    photos, boxes = [], []
+    for k, bg in enumerate(((30, 200, 50), (30, 50, 220))):
+        rgb, box = _frame(bg, (65, 59))
+        photos.append(write_png(tmp_path / f"q{k}.png", rgb))
+        boxes.append(box)
+    ans = answer_queries(mem, photos, encoder=enc, boxes=boxes, context_weight=0.5)
+    assert [a.ranking.best.instance_id for a in ans] == [2, 1]
+    assert all(len(a.ranking.observations) == 4 for a in ans)
+    # object only (w = 0): the twins tie and the smaller id wins both
+    tie = answer_queries(mem, photos, encoder=enc, boxes=boxes, context_weight=0.0)
+    assert [a.ranking.best.instance_id for a in tie] == [1, 1]
+    with pytest.raises(SimViewError, match="boxes"):
+        answer_queries(mem, photos, encoder=enc, boxes=boxes[:1])

@@ -1,0 +1,312 @@
+"""Measure context features on the demo homes' identical sets (docs/context.md, Table II).
+
+Starts from a copy of a finished ``simview demo`` output (``--base``: its homes, explorations,
+query pools, memories, query features and fine-tuned checkpoints) and, per home:
+
+1. explores the home again with the demo's exploration settings plus context crops
+   (``ExploreConfig(context=FACTOR)``); the object crops, boxes and obs_ids are checked to be
+   those of the demo's exploration, so the demo's memories keep their object features;
+2. embeds the context crops of every memory row and of every pool query (the query's context
+   crop is cut from its whole goal image around its known box), with the pretrained encoder and
+   with the demo's SimView checkpoint;
+3. fine-tunes SimView again on the same train half with context crops as extra training crops
+   (``FinetuneConfig(context=True)``, otherwise the demo's settings) and embeds objects and
+   contexts with it;
+4. calibrates the context weight on each memory (:func:`simview.memory.context.calibrate`, no
+   query labels) and scores the demo's trials (K queries per instance, seeds 0..T-1): mAP,
+   top-1, same-category error share (Table II) and twin share (top-1 is another member of the
+   goal's identical set), on queries whose goal is in an identical set (``twins``) and on the
+   others (``others``).
+
+Every step's arrays are cached under ``--work``; results go to ``--work/results.json``.
+Run it under the heavy lock::
+
+    flock /work/wt/notes/heavy.lock nice -n 5 python bench/context.py \\
+        --base /work/scratch/context/demo --work /work/scratch/context/bench
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from simview.eval.config import demo_config
+from simview.eval.metrics import sample_queries, score_rankings
+from simview.eval.twins import identical_sets
+from simview.images import open_rgb
+from simview.memory import encoding
+from simview.memory.context import calibrate, query_context_crops, rank_with_context
+from simview.memory.store import Memory
+from simview.observe.explore import ExploreConfig, explore
+from simview.observe.table import read_observations, read_queries, write_table
+from simview.scene.hm3d_io import load_scene
+
+log = logging.getLogger("bench.context")
+
+
+def _cached(path: Path, make):  # type: ignore[no-untyped-def]
+    if path.is_file():
+        return np.load(path)
+    t0 = time.perf_counter()
+    arr = make()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.save(path, arr)
+    log.info("%s: %.1f s", path.name, time.perf_counter() - t0)
+    return arr
+
+
+def explore_with_context(scene_dir: Path, demo_obs: Path, out: Path, factor: float) -> Path:
+    """The demo's exploration again, with context crops; checked against the demo's rows."""
+    s = demo_config().explore
+    cfg = ExploreConfig(
+        spacing=s.spacing, headings=s.headings, width=s.size[0], height=s.size[1], context=factor
+    )
+    if not (out / "observations.parquet").is_file():
+        explore(load_scene(scene_dir), out, cfg, scene_dir=scene_dir, overwrite=True)
+    a = read_observations(demo_obs).table
+    b = read_observations(out).table
+    for col in ("obs_id", "instance_id", "frame_id", "x0", "y0", "x1", "y1", "crop"):
+        if a.column(col).to_pylist() != b.column(col).to_pylist():
+            raise SystemExit(f"{out}: column {col} differs from the demo's exploration")
+    rng = np.random.default_rng(0)
+    for rel in rng.choice(a.column("crop").to_pylist(), 40, replace=False):
+        if not np.array_equal(open_rgb(demo_obs / rel), open_rgb(out / rel)):
+            raise SystemExit(f"{out}: crop {rel} differs from the demo's")
+    return out
+
+
+def context_paths(mem: Memory, ctx_obs: Path) -> list[str]:
+    """The context crop of every memory row (memories of one source)."""
+    t = read_observations(ctx_obs, columns=("obs_id", "context"))
+    by_obs = dict(zip(t.values("obs_id"), (str(p) for p in t.files("context")), strict=True))
+    return [by_obs[int(o)] for o in mem.source_obs_id]
+
+
+def pool_contexts(query_dir: Path, factor: float) -> tuple[list[np.ndarray], np.ndarray]:
+    """Context crops of every pool query (from its goal image and box) and its instance ids."""
+    t = read_queries(query_dir, columns=("instance_id", "image", "x0", "y0", "x1", "y1"))
+    boxes = list(zip(*(t.values(c) for c in ("x0", "y0", "x1", "y1")), strict=True))
+    images = [open_rgb(p) for p in t.files("image")]
+    return query_context_crops(images, boxes, factor), t.array("instance_id", np.int64)
+
+
+def with_context(mem: Memory, ctx: np.ndarray, factor: float) -> Memory:
+    """The memory with context features attached."""
+    h = dataclasses.replace(mem.header, context_factor=factor)
+    return Memory(
+        h,
+        np.asarray(mem.vectors),
+        mem.obs_id,
+        mem.instance_id,
+        mem.crop,
+        mem.source,
+        mem.source_obs_id,
+        mem.instances,
+        ctx.astype(mem.header.dtype),
+    )
+
+
+def train_half_with_context(split_dir: Path, ctx_obs: Path, out: Path) -> Path:
+    """The demo's train half (same obs_ids) of the context exploration."""
+    if (out / "observations.parquet").is_file():
+        return out
+    keep = set(read_observations(split_dir, columns=("obs_id",)).values("obs_id"))
+    t = read_observations(ctx_obs).table
+    mask = np.isin(np.asarray(t.column("obs_id").to_numpy()), list(keep))
+    out.mkdir(parents=True, exist_ok=True)
+    for rel in [
+        *t.filter(mask).column("crop").to_pylist(),
+        *t.filter(mask).column("context").to_pylist(),
+        "instances.json",
+    ]:
+        (out / rel).parent.mkdir(parents=True, exist_ok=True)
+        if not (out / rel).exists():
+            os.link(ctx_obs / rel, out / rel)
+    write_table(t.filter(mask), out / "observations.parquet")
+    return out
+
+
+def score(
+    mem: Memory,
+    q_obj: np.ndarray,
+    q_ctx: np.ndarray,
+    pool_ids: np.ndarray,
+    weight: float,
+    cats: dict[int, str],
+    twins: dict[int, int],
+    trials: int,
+    per_trial: int,
+    seed: int,
+) -> dict[str, object]:
+    """Mean over trials of mAP / top-1 / same-category / twin shares, twins and others."""
+    r = rank_with_context(mem, q_obj, q_ctx, weight, ranked=len(mem.segment_ids))
+    out: dict[str, list[float]] = {}
+    for t in range(trials):
+        rows = sample_queries(pool_ids, per_trial, seed + t)
+        in_set = np.asarray([int(i) in twins for i in pool_ids[rows]])
+        for part, sel in (("all", rows), ("twins", rows[in_set]), ("others", rows[~in_set])):
+            if not len(sel):
+                continue
+            s = score_rankings(pool_ids[sel], r.ids[sel], cats)
+            top = r.ids[sel, 0]
+            twin = np.mean(
+                [
+                    int(g) in twins and twins.get(int(a)) == twins[int(g)] and a != g
+                    for g, a in zip(pool_ids[sel], top, strict=True)
+                ]
+            )
+            for k, v in (
+                ("map", s.map),
+                ("top1", s.top_k[1]),
+                ("same_category", s.errors.same_category),
+                ("other_category", s.errors.other_category),
+                ("twin", float(twin)),
+                ("queries", float(len(sel))),
+            ):
+                out.setdefault(f"{part}.{k}", []).append(float(v))
+    return {k: round(float(np.mean(v)), 4) for k, v in out.items()} | {"weight": weight}
+
+
+def run_home(base: Path, work: Path, home: str, factor: float, finetune: bool) -> dict:
+    from simview.train.config import FinetuneConfig
+    from simview.train.fit import finetune as run_finetune
+
+    cfg = demo_config()
+    hw = base / "work" / home
+    scene_dir = base / "homes" / home
+    w = work / home
+    ctx_obs = explore_with_context(scene_dir, hw / "explore", w / "explore-context", factor)
+    scene = load_scene(scene_dir)
+    twins = identical_sets(scene)
+    cats = {i: ins.category for i, ins in scene.instances.items()}
+    pool = read_queries(hw / "queries", columns=("instance_id",))
+    pool_ids = pool.array("instance_id", np.int64)
+    qctx_imgs: list[np.ndarray] | None = None
+
+    def qctx_images() -> list[np.ndarray]:
+        nonlocal qctx_imgs
+        if qctx_imgs is None:
+            qctx_imgs = pool_contexts(hw / "queries", factor)[0]
+        return qctx_imgs
+
+    models: dict[str, tuple[Memory, np.ndarray, np.ndarray]] = {}
+    for mem_dir in sorted((hw / "memory").iterdir()):
+        if not (mem_dir / "header.json").is_file():
+            continue
+        mem = Memory.load(mem_dir, mmap=False)
+        if Path(mem.header.sources[0].path).resolve() != (hw / "explore").resolve():
+            continue  # a memory of another half (ARI)
+        spec = mem.header.encoder_spec
+        kind = "simview" if spec.startswith("simview:") else "pretrained"
+        enc = encoding.build_encoder(spec)
+        ctx = _cached(
+            w / f"ctx-{mem_dir.name}.npy",
+            lambda enc=enc, mem=mem: encoding.embed(enc, context_paths(mem, ctx_obs)),
+        )
+        qf = np.load(hw / "qfeat" / f"{mem_dir.name}.npy")
+        qc = _cached(
+            w / f"qctx-{mem_dir.name}.npy", lambda enc=enc: encoding.embed(enc, qctx_images())
+        )
+        models[kind] = (with_context(mem, ctx, factor), qf, qc)
+    if finetune:
+        sim = [d for d in (hw / "finetune").iterdir() if (d / "simview.pt").is_file()][0]
+        fc = json.loads((sim / "summary.json").read_text()).get("config")
+        base_cfg = FinetuneConfig.from_dict(fc) if fc else None
+        split = next(d for d in hw.iterdir() if d.name.startswith("split-") and d.is_dir())
+        train = train_half_with_context(split, ctx_obs, w / "train-context")
+        run = w / "finetune-context"
+        if not (run / "simview.pt").is_file():
+            assert base_cfg is not None
+            t0 = time.perf_counter()
+            run_finetune(train, dataclasses.replace(base_cfg, context=True), run)
+            log.info("%s: context fine-tune %.1f s", home, time.perf_counter() - t0)
+        spec = f"simview:{run / 'simview.pt'}"
+        enc = encoding.build_encoder(spec)
+        mem0 = models["pretrained"][0]
+        obj = _cached(w / "obj-ctxft.npy", lambda: encoding.embed(enc, list(mem0.crop)))
+        ctx = _cached(
+            w / "ctx-ctxft.npy", lambda: encoding.embed(enc, context_paths(mem0, ctx_obs))
+        )
+        qcrops = [str(p) for p in read_queries(hw / "queries", columns=("crop",)).files("crop")]
+        qf = _cached(w / "qobj-ctxft.npy", lambda: encoding.embed(enc, qcrops))
+        qc = _cached(w / "qctx-ctxft.npy", lambda: encoding.embed(enc, qctx_images()))
+        m = Memory(
+            dataclasses.replace(mem0.header, context_factor=factor),
+            obj.astype(mem0.header.dtype),
+            mem0.obs_id,
+            mem0.instance_id,
+            mem0.crop,
+            mem0.source,
+            mem0.source_obs_id,
+            mem0.instances,
+            ctx.astype(mem0.header.dtype),
+        )
+        models["simview-context-ft"] = (m, qf, qc)
+    res: dict[str, object] = {
+        "home": home,
+        "factor": factor,
+        "identical_sets": len(set(twins.values())),
+        "twin_goal_instances": sorted({int(i) for i in pool_ids.tolist() if int(i) in twins}),
+    }
+    for kind, (mem, qf, qc) in models.items():
+        cal = calibrate(mem)
+        rows = {
+            "object only": score(
+                mem,
+                qf,
+                qc,
+                pool_ids,
+                0.0,
+                cats,
+                twins,
+                cfg.trials,
+                cfg.queries.per_trial,
+                cfg.queries.seed,
+            ),
+            "object + context": score(
+                mem,
+                qf,
+                qc,
+                pool_ids,
+                cal.weight,
+                cats,
+                twins,
+                cfg.trials,
+                cfg.queries.per_trial,
+                cfg.queries.seed,
+            ),
+        }
+        res[kind] = {"calibration": cal.to_json(), **rows}
+    (w / "result.json").write_text(json.dumps(res, indent=1) + "\n")
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", type=Path, required=True, help="a copy of a finished demo output")
+    ap.add_argument("--work", type=Path, required=True)
+    ap.add_argument("--homes", nargs="+", default=["home-0", "home-1", "home-2"])
+    ap.add_argument("--factor", type=float, default=2.0)
+    ap.add_argument("--no-finetune", action="store_true", help="skip the context fine-tuning")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    args.work.mkdir(parents=True, exist_ok=True)
+    out = args.work / "results.json"
+    allres = json.loads(out.read_text()) if out.is_file() else {}
+    for h in args.homes:
+        allres[f"{h}@{args.factor:g}"] = run_home(
+            args.base, args.work / f"f{args.factor:g}", h, args.factor, not args.no_finetune
+        )
+        out.write_text(json.dumps(allres, indent=1) + "\n")
+        log.info("%s done", h)
+
+
+if __name__ == "__main__":
+    main()
