@@ -10,8 +10,9 @@ query pools, memories, query features and fine-tuned checkpoints) and, per home:
    crop is cut from its whole goal image around its known box), with the pretrained encoder and
    with the demo's SimView checkpoint;
 3. fine-tunes SimView again on the same train half with context crops as extra training crops
-   (``FinetuneConfig(context=True)``, otherwise the demo's settings) and embeds objects and
-   contexts with it;
+   (``FinetuneConfig(context=True)``, otherwise the demo's settings, at the demo's training
+   cost: half the observations per instance, each with its context crop, so as many crops and
+   steps as the demo's run) and embeds objects and contexts with it;
 4. calibrates the context weight on each memory (:func:`simview.memory.context.calibrate`, no
    query labels) and scores the demo's trials (K queries per instance, seeds 0..T-1): mAP,
    top-1, same-category error share (Table II) and twin share (top-1 is another member of the
@@ -225,7 +226,11 @@ def run_home(base: Path, work: Path, home: str, factor: float, finetune: bool) -
         if not (run / "simview.pt").is_file():
             assert base_cfg is not None
             t0 = time.perf_counter()
-            run_finetune(train, dataclasses.replace(base_cfg, context=True), run)
+            mpi = base_cfg.max_per_instance
+            half = None if mpi is None else max(1, mpi // 2)  # the demo's crops per instance
+            run_finetune(
+                train, dataclasses.replace(base_cfg, context=True, max_per_instance=half), run
+            )
             log.info("%s: context fine-tune %.1f s", home, time.perf_counter() - t0)
         spec = f"simview:{run / 'simview.pt'}"
         enc = encoding.build_encoder(spec)

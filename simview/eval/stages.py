@@ -216,7 +216,10 @@ def explore(home: HomeSource, cache: StageCache, cfg: ExploreSettings) -> Path:
         res = run_explore(load_scene(scene_dir), out, ecfg, scene_dir=scene_dir, overwrite=True)
         cache.say(f"[{home.name}] {res.line()}")
 
-    key = {"scene": _scene_fp(scene_dir), "explore": dataclasses.asdict(ecfg)}
+    ekey = dataclasses.asdict(ecfg)
+    if ekey.get("context") is None:
+        ekey.pop("context", None)  # runs without context crops keep their cache keys
+    key = {"scene": _scene_fp(scene_dir), "explore": ekey}
     stamp = work_dir / "explore.stamp.json"
     cache.run(home, "explore", key, stamp, [out / "observations.parquet"], run)
     return out

@@ -100,6 +100,8 @@ class FinetuneConfig:
         d = dataclasses.asdict(self)
         d["weights"] = None if self.weights is None else str(self.weights)
         d["augment"] = {k: list(v) if isinstance(v, tuple) else v for k, v in d["augment"].items()}
+        if not self.context:
+            del d["context"]  # the paper's setting keeps the keys of runs made before it existed
         return d
 
     @classmethod
