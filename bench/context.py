@@ -202,7 +202,7 @@ def run_home(base: Path, work: Path, home: str, factor: float, finetune: bool) -
         if not (mem_dir / "header.json").is_file():
             continue
         mem = Memory.load(mem_dir, mmap=False)
-        if Path(mem.header.sources[0].path).resolve() != (hw / "explore").resolve():
+        if Path(mem.header.sources[0].path).parts[-2:] != (home, "explore"):
             continue  # a memory of another half (ARI)
         spec = mem.header.encoder_spec
         kind = "simview" if spec.startswith("simview:") else "pretrained"
