@@ -203,12 +203,9 @@ def _camera_xz(memory: Memory) -> np.ndarray:
         if not len(rows):
             continue
         t = read_observations(Path(src.path), columns=("obs_id", "pos_x", "pos_z"))
-        pos = {
-            int(o): (float(x), float(z))
-            for o, x, z in zip(
-                t.values("obs_id"), t.values("pos_x"), t.values("pos_z"), strict=True
-            )
-        }
+        obs = t.array("obs_id", np.int64).tolist()
+        px, pz = t.array("pos_x", np.float64).tolist(), t.array("pos_z", np.float64).tolist()
+        pos = {o: (x, z) for o, x, z in zip(obs, px, pz, strict=True)}
         for r in rows:
             p = pos.get(int(memory.source_obs_id[r]))
             if p is not None:
