@@ -40,10 +40,11 @@ import numpy as np
 
 from simview.eval.config import demo_config
 from simview.eval.metrics import sample_queries, score_rankings
+from simview.eval.pool import pool_context_crops
 from simview.eval.twins import identical_sets
 from simview.images import open_rgb
 from simview.memory import encoding
-from simview.memory.context import calibrate, query_context_crops, rank_with_context
+from simview.memory.context import calibrate, rank_with_context
 from simview.memory.store import Memory
 from simview.observe.explore import ExploreConfig, explore
 from simview.observe.table import read_observations, read_queries, write_table
@@ -92,10 +93,8 @@ def context_paths(mem: Memory, ctx_obs: Path) -> list[str]:
 
 def pool_contexts(query_dir: Path, factor: float) -> tuple[list[np.ndarray], np.ndarray]:
     """Context crops of every pool query (from its goal image and box) and its instance ids."""
-    t = read_queries(query_dir, columns=("instance_id", "image", "x0", "y0", "x1", "y1"))
-    boxes = list(zip(*(t.values(c) for c in ("x0", "y0", "x1", "y1")), strict=True))
-    images = [open_rgb(p) for p in t.files("image")]
-    return query_context_crops(images, boxes, factor), t.array("instance_id", np.int64)
+    t = read_queries(query_dir, columns=("instance_id",))
+    return pool_context_crops(query_dir, factor), t.array("instance_id", np.int64)
 
 
 def with_context(mem: Memory, ctx: np.ndarray, factor: float) -> Memory:

@@ -52,11 +52,14 @@ class ExploreSettings:
         spacing: grid spacing in metres (demo 0.6; paper 0.30, the explorer's own default).
         headings: yaw angles per exploration point (demo 8; paper setting here 12).
         size: (width, height) of exploration frames (demo 320x240; paper 640x480).
+        context: also keep context crops grown this factor (docs/context.md): memories then
+            hold context features and retrieval combines both; None (default, the paper) none.
     """
 
     spacing: float = 0.6
     headings: int = 8
     size: tuple[int, int] = (320, 240)
+    context: float | None = None
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,7 @@ class FinetuneSettings:
         max_per_instance: observations per instance used for fine-tuning (None = all).
         cached: cached mode (None = the trainer's default: on for partial presets).
         bank_size: augmented views per crop in the cached bank.
+        context: also train on the context crops (needs ``explore.context``; docs/context.md).
     """
 
     preset: str | None = "b"
@@ -100,6 +104,7 @@ class FinetuneSettings:
     max_per_instance: int | None = 24
     cached: bool | None = None
     bank_size: int = 4
+    context: bool = False
 
 
 @dataclass(frozen=True)

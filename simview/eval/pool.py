@@ -11,9 +11,11 @@ import numpy as np
 from simview.errors import SimViewError
 from simview.eval.config import EvalConfig
 from simview.eval.metrics import sample_queries
+from simview.images import open_rgb
+from simview.observe.context import context_crop
 from simview.observe.table import read_queries
 
-__all__ = ["QueryPool", "read_pool", "trial_draws", "verification_subset"]
+__all__ = ["QueryPool", "pool_context_crops", "read_pool", "trial_draws", "verification_subset"]
 
 
 @dataclass(frozen=True)
@@ -87,3 +89,16 @@ def trial_draws(pool: QueryPool, cfg: EvalConfig) -> list[np.ndarray]:
 def verification_subset(pool: QueryPool, cfg: EvalConfig) -> np.ndarray:
     """(S,) pool rows of the verification subset: K_v queries per instance, seed query_seed."""
     return sample_queries(pool.instance_id, cfg.verify.queries_per_instance, cfg.queries.seed)
+
+
+def pool_context_crops(query_dir: Path, factor: float) -> list[np.ndarray]:
+    """The context crop of every pool query, cut from its goal image around its box.
+
+    Pool order; the goal images are decoded one at a time (docs/context.md).
+    """
+    t = read_queries(query_dir, columns=("image", "x0", "y0", "x1", "y1"))
+    boxes = zip(*(t.array(c, np.int64).tolist() for c in ("x0", "y0", "x1", "y1")), strict=True)
+    return [
+        context_crop(open_rgb(p), (x0, y0, x1, y1), factor)
+        for p, (x0, y0, x1, y1) in zip(t.files("image"), boxes, strict=True)
+    ]

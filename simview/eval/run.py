@@ -223,10 +223,11 @@ def _registered(
     obs_dir: Path,
     pool: QueryPool,
     stage: str,
-) -> tuple[Memory, np.ndarray]:
-    """Register (or reuse) a memory and the pool's features; load both."""
+) -> tuple[Memory, np.ndarray, np.ndarray | None]:
+    """Register (or reuse) a memory and the pool's features (and context features); load them."""
     mem_dir = stages.register(home, cache, name, spec, obs_dir, pool, stage)
-    return Memory.load(mem_dir), stages.read_query_features(home, cache, name, pool)
+    qf = stages.read_query_features(home, cache, name, pool)
+    return Memory.load(mem_dir), qf, stages.read_query_context(home, cache, name, pool)
 
 
 def _retrieval(
@@ -252,9 +253,9 @@ def _retrieval(
     for p in run_plans:
         if p.kind == "simview":
             continue
-        mem, q = _registered(home, cache, p.key, p.spec, obs_dir, pool, "register")
+        mem, q, qc = _registered(home, cache, p.key, p.spec, obs_dir, pool, "register")
         t0 = time.perf_counter()
-        rk = rank_pool(mem, q, cfg.ranked)
+        rk = rank_pool(mem, q, cfg.ranked, qc)
         t_rank = time.perf_counter() - t0
         latency = stages.embed_seconds(home, cache, p.key, p.spec, pool) + t_rank / n
         cats = cats or categories(mem, pool)
@@ -274,9 +275,9 @@ def _retrieval(
             seed = cfg.finetune.seed + k
             ckpt = stages.finetune(home, cache, cfg.finetune, p.spec, preset, seed, train_dir)
             spec, name = checkpoint_spec(ckpt), f"{p.key}-s{seed}"
-            mem, q = _registered(home, cache, name, spec, obs_dir, pool, "register-simview")
+            mem, q, qc = _registered(home, cache, name, spec, obs_dir, pool, "register-simview")
             t0 = time.perf_counter()
-            rk = rank_pool(mem, q, cfg.ranked)
+            rk = rank_pool(mem, q, cfg.ranked, qc)
             t_rank = time.perf_counter() - t0
             if k == 0:
                 latency = stages.embed_seconds(home, cache, name, spec, pool) + t_rank / n

@@ -19,6 +19,7 @@ from simview.eval.config import AriSettings
 from simview.eval.metrics import RetrievalScores, score_rankings
 from simview.eval.pool import QueryPool
 from simview.eval.verification import SubsetRanking
+from simview.memory.context import calibrate, rank_with_context
 from simview.memory.retrieve import retrieve
 from simview.memory.store import Memory
 
@@ -54,14 +55,23 @@ class PoolRanking:
     crops: np.ndarray
 
 
-def rank_pool(memory: Memory, qfeat: np.ndarray, ranked: int) -> PoolRanking:
+def rank_pool(
+    memory: Memory, qfeat: np.ndarray, ranked: int, qctx: np.ndarray | None = None
+) -> PoolRanking:
     """Retrieve (SimView eqs. 2–3) for every pool query; keep the first ``ranked`` instances.
 
     Args:
         memory: the home's memory.
         qfeat: (P, D) float32 query features, pool order.
         ranked: instances kept per query.
+        qctx: (P, D) context features of the queries; with a memory holding context features
+            the ranking combines both, weight calibrated on the memory (docs/context.md).
     """
+    if qctx is not None and memory.context is not None:
+        w = calibrate(memory).weight
+        cr = rank_with_context(memory, qfeat, qctx, w, ranked)
+        crops = np.where(cr.best_row >= 0, memory.crop[np.maximum(cr.best_row, 0)], "")
+        return PoolRanking(cr.ids, crops.astype(object))
     res = retrieve(memory, qfeat, top_k=1, n_instances=ranked)
     ids = np.full((len(res), ranked), -1, np.int64)
     crops = np.full((len(res), ranked), "", object)

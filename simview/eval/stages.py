@@ -45,7 +45,7 @@ from simview.eval.config import (
 )
 from simview.eval.homes import HomeSource
 from simview.eval.plan import checkpoint_of, weights_file
-from simview.eval.pool import QueryPool
+from simview.eval.pool import QueryPool, pool_context_crops
 from simview.eval.verification import ChargedMatcher, SubsetRanking
 from simview.io import atomic_path, atomic_write
 from simview.memory import encoding
@@ -55,7 +55,7 @@ from simview.nav.navigate import NavConfig, run_navigation
 from simview.observe.explore import ExploreConfig
 from simview.observe.explore import explore as run_explore
 from simview.observe.queries import QueryConfig, make_queries
-from simview.observe.table import OBS_SCHEMA, read_observations, write_table
+from simview.observe.table import CONTEXT_COLUMNS, OBS_SCHEMA, read_observations, write_table
 from simview.scene.hm3d_io import load_scene
 from simview.train.config import FinetuneConfig
 from simview.train.fit import finetune as run_finetune
@@ -208,7 +208,11 @@ def explore(home: HomeSource, cache: StageCache, cfg: ExploreSettings) -> Path:
     assert scene_dir is not None  # resolve_homes: a home without observations has a scene
     work_dir = cache.home_dir(home)
     ecfg = ExploreConfig(
-        spacing=cfg.spacing, headings=cfg.headings, width=cfg.size[0], height=cfg.size[1]
+        spacing=cfg.spacing,
+        headings=cfg.headings,
+        width=cfg.size[0],
+        height=cfg.size[1],
+        context=cfg.context,
     )
     out = work_dir / "explore"
 
@@ -256,6 +260,7 @@ def queries(home: HomeSource, cache: StageCache, cfg: QuerySettings, obs_dir: Pa
 def _observation_table(obs_dir: Path) -> pa.Table:
     """Every column of ``observations.parquet``, read through the table's owner (observe.table)."""
     extra = [c for c in OBS_SCHEMA.names if c not in ("obs_id", "instance_id", "crop")]
+    extra += CONTEXT_COLUMNS.names
     return read_observations(
         obs_dir, columns=("obs_id", "instance_id", "crop"), optional=extra
     ).table
@@ -291,7 +296,12 @@ def split(home: HomeSource, cache: StageCache, seed: int, obs_dir: Path) -> Path
         # the half's crops live inside its own directory (hard links where the file system
         # allows), so that its table names only paths inside it, like every observation table
         crops = [str(rel) for rel in sub.column("crop").to_pylist()]
-        for rel in crops:
+        linked = crops + (
+            [str(r) for r in sub.column("context").to_pylist()]
+            if "context" in sub.column_names
+            else []
+        )
+        for rel in linked:
             (out / rel).parent.mkdir(parents=True, exist_ok=True)
             _link_or_copy(obs_dir / rel, out / rel)
         i = sub.column_names.index("crop")
@@ -343,6 +353,14 @@ def register(
         _write_latency(qf_path, time.perf_counter() - t0, len(q), sample=False)
         with atomic_path(qf_path, suffix=".npy") as tmp:
             np.save(tmp, q.astype(np.float32))
+        factor = Memory.load(mem_dir).header.context_factor
+        ctx_path = _qctx_path(qf_path)
+        if factor is not None:
+            qc = encoding.embed(enc, pool_context_crops(pool.query_dir, factor))
+            with atomic_path(ctx_path, suffix=".npy") as tmp:
+                np.save(tmp, qc.astype(np.float32))
+        else:
+            ctx_path.unlink(missing_ok=True)
 
     key = {
         "spec": spec,
@@ -353,6 +371,23 @@ def register(
     outputs = [mem_dir / "header.json"] + ([qf_path] if pool is not None else [])
     cache.run(home, stage, key, work_dir / "memory" / f"{name}.stamp.json", outputs, run)
     return mem_dir
+
+
+def _qctx_path(qf_path: Path) -> Path:
+    return qf_path.with_name(qf_path.stem + ".context.npy")
+
+
+def read_query_context(
+    home: HomeSource, cache: StageCache, name: str, pool: QueryPool
+) -> np.ndarray | None:
+    """(P, D) context features of the pool's queries (None when the memory has no context)."""
+    p = _qctx_path(_qfeat_path(cache, home, name))
+    if not p.is_file():
+        return None
+    q = np.load(p)
+    if len(q) != len(pool.crop):
+        raise SimViewError(f"{p}: {len(q)} context features for {len(pool.crop)} queries")
+    return q
 
 
 def read_query_features(
@@ -432,6 +467,7 @@ def finetune(
         cached=cfg.cached if (cfg.cached is None or partial) else False,
         bank_size=cfg.bank_size,
         max_per_instance=cfg.max_per_instance,
+        context=cfg.context,
         seed=seed,
     )
     run_dir = cache.home_dir(home) / "finetune" / f"{tag}{safe_name(backbone)}-{preset}-s{seed}"
