@@ -18,7 +18,9 @@ held-out memory views act as pseudo-queries (their instance id is the pseudo-lab
 already has); every view of the same instance taken from within ``exclude_m`` metres of the
 held-out view's camera is left out of its search, so the right answer must come from somewhere
 else, as a person's photo would; the weight on a grid with the best mean reciprocal rank of the
-true instance wins (ties: the smaller weight).
+true instance wins (ties: the smaller weight). A tie between the true instance and another
+counts as half a place (the expected rank under a random tie-break), so exact twins do not
+look solved at ``w = 0``.
 """
 
 from __future__ import annotations
@@ -269,7 +271,8 @@ def calibrate(
     for w in weights:
         s, _ = context_scores(memory, vec[q], ctx[q], float(w), mask=mask)
         t = s[np.arange(len(q)), true_col][:, None]
-        rank = 1 + (s > t).sum(axis=1)
+        # expected rank when ties are broken at random (twins tie exactly at w = 0)
+        rank = 1 + (s > t).sum(axis=1) + 0.5 * ((s == t).sum(axis=1) - 1)
         mrr.append(float(np.mean(1.0 / rank)))
         top1.append(float(np.mean(rank == 1)))
     best = int(np.argmax(np.asarray(mrr)))  # first of the best: the smallest weight
