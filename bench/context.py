@@ -292,6 +292,41 @@ def run_home(base: Path, work: Path, home: str, factor: float, finetune: bool) -
     return res
 
 
+ROWS = (
+    ("pretrained", "object only", "effnet-lite0 (pretrained)"),
+    ("pretrained", "object + context", "effnet-lite0 (pretrained) + context"),
+    ("simview", "object only", "SimView (preset b)"),
+    ("simview", "object + context", "SimView + context"),
+    ("simview-context-ft", "object only", "SimView fine-tuned with context, object only"),
+    ("simview-context-ft", "object + context", "SimView fine-tuned with context + context"),
+)
+
+
+def markdown(allres: dict) -> str:
+    """Table II-style rows: per method, twins and others, averaged over the homes measured."""
+    homes = sorted(allres)
+    lines = [
+        "| Method | w | twins mAP | twins same-class | twins twin | others mAP | others "
+        "same-class | all mAP | homes |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for kind, row, label in ROWS:
+        got = [allres[h][kind][row] for h in homes if kind in allres[h]]
+        if not got:
+            continue
+        ws = "/".join(f"{g['weight']:g}" for g in got)
+
+        def avg(key: str, got: list = got) -> str:
+            return f"{np.mean([g[key] for g in got]):.3f}"
+
+        lines.append(
+            f"| {label} | {ws} | {avg('twins.map')} | {avg('twins.same_category')} | "
+            f"{avg('twins.twin')} | {avg('others.map')} | {avg('others.same_category')} | "
+            f"{avg('all.map')} | {len(got)} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", type=Path, required=True, help="a copy of a finished demo output")
@@ -299,7 +334,11 @@ def main() -> None:
     ap.add_argument("--homes", nargs="+", default=["home-0", "home-1", "home-2"])
     ap.add_argument("--factor", type=float, default=2.0)
     ap.add_argument("--no-finetune", action="store_true", help="skip the context fine-tuning")
+    ap.add_argument("--table", action="store_true", help="print the results as markdown")
     args = ap.parse_args()
+    if args.table:
+        print(markdown(json.loads((args.work / "results.json").read_text())))
+        return
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     args.work.mkdir(parents=True, exist_ok=True)
     out = args.work / "results.json"
