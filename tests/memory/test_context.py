@@ -225,3 +225,59 @@ def test_answer_whole_photos_with_boxes(tmp_path, fake_models) -> None:
     assert [a.ranking.best.instance_id for a in tie] == [1, 1]
     with pytest.raises(SimViewError, match="boxes"):
         answer_queries(mem, photos, encoder=enc, boxes=boxes[:1])
+
+
+def test_old_memories_and_tables_still_load(tmp_path, fake_models) -> None:
+    """A memory whose header predates context features, and appends that need context."""
+    import json
+
+    from memory_helpers import make_memory, unit_rows
+
+    rng = np.random.default_rng(3)
+    m = make_memory(unit_rows(rng, 6, 8), np.array([1, 1, 2, 2, 3, 3]))
+    no_files = np.full(6, "", object)  # a memory made without crop files
+    mem = Memory(
+        m.header, m.vectors, m.obs_id, m.instance_id, no_files, m.source, m.source_obs_id,
+        m.instances,
+    )  # fmt: skip
+    d = mem.save(tmp_path / "old")
+    h = json.loads((d / "header.json").read_text())
+    h.pop("context_factor")  # as written before context features existed
+    (d / "header.json").write_text(json.dumps(h))
+    back = Memory.load(d)
+    assert back.context is None and back.header.context_factor is None
+    # a header that says context but has no context.npy is a broken memory
+    h["context_factor"] = 2.0
+    (d / "header.json").write_text(json.dumps(h))
+    with pytest.raises(SimViewError, match="context.npy"):
+        Memory.load(d)
+
+
+def test_table_context_columns_all_or_none(tmp_path) -> None:
+    from simview.observe.table import (
+        CONTEXT_COLUMNS,
+        OBS_SCHEMA,
+        ObservationRecord,
+        ObservationWriter,
+        read_observations,
+        records_to_table,
+    )
+
+    def rec(ctx):
+        return ObservationRecord(
+            1, "chair", 0, 0, (0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0), 90.0, 64, 48,
+            (1, 2, 11, 12), 100, False, "crops/a.png", context=ctx,
+            context_factor=None if ctx is None else 2.0,
+        )  # fmt: skip
+
+    assert records_to_table([rec(None)]).schema == OBS_SCHEMA
+    with pytest.raises(ValueError, match="every record"):
+        records_to_table([rec(None), rec("context/a.png")])
+    with ObservationWriter(tmp_path / "obs") as w:
+        w.write_crop("a", np.zeros((10, 10, 3), np.uint8))
+        w.write_crop("a", np.zeros((20, 20, 3), np.uint8), folder="context")
+        w.add(rec("context/a.png"))
+        w.finish(instances={"instances": []}, summary={})
+    t = read_observations(tmp_path / "obs", check_crops=True)
+    assert set(CONTEXT_COLUMNS.names) <= set(t.column_names)
+    assert t.files("context")[0].is_file()
