@@ -46,6 +46,7 @@ from simview.images import open_rgb
 from simview.memory import encoding
 from simview.memory.context import calibrate, rank_with_context
 from simview.memory.store import Memory
+from simview.observe.context import context_crop
 from simview.observe.explore import ExploreConfig, explore
 from simview.observe.table import read_observations, read_queries, write_table
 from simview.scene.hm3d_io import load_scene
@@ -292,6 +293,63 @@ def run_home(base: Path, work: Path, home: str, factor: float, finetune: bool) -
     return res
 
 
+def quick_home(
+    base: Path, work: Path, home: str, factor: float, points: int, per_instance: int
+) -> dict:
+    """A small-settings run: ``points`` exploration points, ``per_instance`` pool queries each.
+
+    The demo's SimView checkpoint of the home embeds a fresh memory of a seeded subset of the
+    demo's exploration points (with context crops) and the first ``per_instance`` pool queries
+    of every goal instance; one draw (all of them) is scored.
+    """
+    hw = base / "work" / home
+    scene_dir = base / "homes" / home
+    s = demo_config().explore
+    cfg = ExploreConfig(
+        spacing=s.spacing, headings=s.headings, width=s.size[0], height=s.size[1],
+        context=factor, max_points=points,
+    )  # fmt: skip
+    obs = work / home / f"quick-{points}"
+    if not (obs / "observations.parquet").is_file():
+        explore(load_scene(scene_dir), obs, cfg, scene_dir=scene_dir, overwrite=True)
+    sim = next(d for d in (hw / "finetune").iterdir() if (d / "simview.pt").is_file())
+    enc = encoding.build_encoder(f"simview:{sim / 'simview.pt'}")
+    mem_dir = obs.with_name(obs.name + "-memory")
+    if (mem_dir / "header.json").is_file():
+        mem = Memory.load(mem_dir, mmap=False)
+    else:
+        mem = Memory.build(obs, enc, encoder_spec=f"simview:{sim / 'simview.pt'}")
+        mem.save(mem_dir)
+    cols = ("instance_id", "crop", "image", "x0", "y0", "x1", "y1")
+    t = read_queries(hw / "queries", columns=cols)
+    ids = t.array("instance_id", np.int64)
+    rows = np.concatenate([np.flatnonzero(ids == i)[:per_instance] for i in np.unique(ids)])
+    crops, images = t.files("crop"), t.files("image")
+    box = np.stack([t.array(c, np.int64) for c in ("x0", "y0", "x1", "y1")], axis=1)
+    qf = _cached(mem_dir / "qobj.npy", lambda: encoding.embed(enc, [str(crops[r]) for r in rows]))
+    qc = _cached(
+        mem_dir / "qctx.npy",
+        lambda: encoding.embed(
+            enc, [context_crop(open_rgb(images[r]), tuple(box[r].tolist()), factor) for r in rows]
+        ),
+    )
+    scene = load_scene(scene_dir)
+    twins = identical_sets(scene)
+    cats = {i: ins.category for i, ins in scene.instances.items()}
+    cal = calibrate(mem)
+    out: dict[str, object] = {"home": home, "points": points, "memory": len(mem)}
+    for name, w in (("object only", 0.0), ("object + context", cal.weight)):
+        out[name] = score(mem, qf, qc, ids[rows], w, cats, twins, 1, per_instance, 0)
+    out["calibration"] = cal.to_json()
+    # diagnostic only (uses the query labels, never to choose w): twins / others mAP per w
+    sweep = {}
+    for w in (0.0, 0.1, 0.2, 0.3, 0.5, 0.7):
+        r = score(mem, qf, qc, ids[rows], w, cats, twins, 1, per_instance, 0)
+        sweep[w] = (r["twins.map"], r["twins.same_category"], r["others.map"], r["all.map"])
+    out["diagnostic sweep (twins mAP, twins same-class, others mAP, all mAP)"] = sweep
+    return out
+
+
 ROWS = (
     ("pretrained", "object only", "effnet-lite0 (pretrained)"),
     ("pretrained", "object + context", "effnet-lite0 (pretrained) + context"),
@@ -335,7 +393,15 @@ def main() -> None:
     ap.add_argument("--factor", type=float, default=2.0)
     ap.add_argument("--no-finetune", action="store_true", help="skip the context fine-tuning")
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
+    ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
+    ap.add_argument("--quick-queries", type=int, default=5)
     args = ap.parse_args()
+    if args.quick is not None:
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+        for h in args.homes:
+            r = quick_home(args.base, args.work, h, args.factor, args.quick, args.quick_queries)
+            print(json.dumps(r, indent=1))
+        return
     if args.table:
         print(markdown(json.loads((args.work / "results.json").read_text())))
         return

@@ -94,6 +94,7 @@ class Calibration:
     top1: tuple[float, ...]
     queries: int
     exclude_m: float
+    within: str = "category"
 
     def to_json(self) -> dict[str, object]:
         """JSON-compatible dict."""
@@ -104,6 +105,7 @@ class Calibration:
             "top1": [round(v, 4) for v in self.top1],
             "queries": self.queries,
             "exclude_m": self.exclude_m,
+            "within": self.within,
         }
 
 
@@ -223,6 +225,7 @@ def calibrate(
     exclude_m: float = 1.0,
     seed: int = 0,
     camera_xz: np.ndarray | None = None,
+    within: str = "category",
 ) -> Calibration:
     """Fit the context weight on held-out memory views (no query labels; module docstring).
 
@@ -235,9 +238,13 @@ def calibrate(
         seed: seed of the draw.
         camera_xz: (N, 2) camera positions of the memory's rows; read from the source
             observation tables when None.
+        within: ``"category"`` (default) ranks each pseudo-query's instance among the instances
+            of its own category only (telling those apart is the context's job; pseudo-queries
+            of a category with one instance are left out); ``"all"`` among every instance.
 
     Raises:
-        SimViewError: a memory without context, or fewer than two instances.
+        SimViewError: a memory without context, fewer than two instances, or nothing to
+            calibrate on.
     """
     _need_context(memory)
     if len(memory.segment_ids) < 2:
@@ -265,11 +272,22 @@ def calibrate(
     if not len(q):
         raise SimViewError("no held-out view has another view of its instance to find")
     true_col = np.searchsorted(memory.segment_ids, inst[q])
+    if within not in ("category", "all"):
+        raise SimViewError(f"within must be 'category' or 'all', got {within!r}")
+    other = np.zeros((len(q), len(memory.segment_ids)), bool)
+    if within == "category":
+        cats = memory.segment_categories
+        other = cats[None, :] != cats[true_col][:, None]
+        rivals = (~other).sum(axis=1) > 1
+        q, mask, true_col, other = q[rivals], mask[rivals], true_col[rivals], other[rivals]
+        if not len(q):
+            raise SimViewError("no category of the memory has two instances to tell apart")
     vec = np.asarray(memory.vectors, np.float32)
     ctx = np.asarray(memory.context, np.float32)
     mrr, top1 = [], []
     for w in weights:
         s, _ = context_scores(memory, vec[q], ctx[q], float(w), mask=mask)
+        s[other] = -np.inf
         t = s[np.arange(len(q)), true_col][:, None]
         # expected rank when ties are broken at random (twins tie exactly at w = 0)
         rank = 1 + (s > t).sum(axis=1) + 0.5 * ((s == t).sum(axis=1) - 1)
@@ -283,6 +301,7 @@ def calibrate(
         tuple(top1),
         len(q),
         exclude_m,
+        within,
     )
     log.info("context weight %.2f (MRR %.3f vs %.3f at w=0)", cal.weight, mrr[best], mrr[0])
     return cal

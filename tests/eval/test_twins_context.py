@@ -54,8 +54,8 @@ def test_rank_pool_with_context_uses_both() -> None:
     rng = np.random.default_rng(0)
     # two twins: equal object features, different contexts; views far apart on the floor
     obj = np.repeat(unit_rows(rng, 1, 8), 6, axis=0)
-    inst = np.array([1, 1, 1, 2, 2, 2])
-    ctx = unit_rows(rng, 2, 8)[inst - 1] + 0.1 * rng.standard_normal((6, 8))
+    inst = np.array([3, 3, 3, 6, 6, 6])  # one category (make_memory: cat{id % 3})
+    ctx = unit_rows(rng, 2, 8)[inst // 3 - 1] + 0.1 * rng.standard_normal((6, 8))
     ctx = (ctx / np.linalg.norm(ctx, axis=1, keepdims=True)).astype(np.float32)
     m = make_memory(obj, inst)
     mem = Memory(
@@ -72,6 +72,6 @@ def test_rank_pool_with_context_uses_both() -> None:
         both = rank_pool(mem, obj[[0, 3]], 2, ctx[[0, 3]])
     finally:
         mctx._camera_xz = orig
-    assert plain.ids[:, 0].tolist() == [1, 1]  # a tie: the smaller id
-    assert both.ids[:, 0].tolist() == [1, 2]
+    assert plain.ids[:, 0].tolist() == [3, 3]  # a tie: the smaller id
+    assert both.ids[:, 0].tolist() == [3, 6]
     assert both.crops[1, 0] == mem.crop[3]

@@ -123,11 +123,11 @@ def test_calibrate_picks_context_when_twins(tmp_path) -> None:
     from memory_helpers import unit_rows
 
     base = unit_rows(rng, 1, 16)
-    inst = np.repeat([1, 2, 3], 6)
+    inst = np.repeat([3, 6, 9], 6)  # one category (make_memory: cat{id % 3})
     obj = np.repeat(base, 18, axis=0) + 0.01 * rng.standard_normal((18, 16))
     obj /= np.linalg.norm(obj, axis=1, keepdims=True)
     centres = unit_rows(rng, 3, 16)
-    ctx = centres[inst - 1] + 0.2 * rng.standard_normal((18, 16))
+    ctx = centres[inst // 3 - 1] + 0.2 * rng.standard_normal((18, 16))
     ctx /= np.linalg.norm(ctx, axis=1, keepdims=True)
     mem = _memory(obj.astype(np.float32), ctx.astype(np.float32), inst)
     xz = np.c_[np.arange(18) * 2.0, np.zeros(18)]  # every view 2 m from the others
@@ -135,10 +135,16 @@ def test_calibrate_picks_context_when_twins(tmp_path) -> None:
     assert cal.weight > 0
     assert cal.mrr[cal.weights.index(cal.weight)] > cal.mrr[0]
     # context that says nothing: object features separate, contexts are noise
-    obj2 = unit_rows(rng, 3, 16)[inst - 1] + 0.05 * rng.standard_normal((18, 16))
+    obj2 = unit_rows(rng, 3, 16)[inst // 3 - 1] + 0.05 * rng.standard_normal((18, 16))
     obj2 /= np.linalg.norm(obj2, axis=1, keepdims=True)
     mem2 = _memory(obj2.astype(np.float32), unit_rows(rng, 18, 16), inst)
     assert mctx.calibrate(mem2, camera_xz=xz).weight <= 0.3
+    assert mctx.calibrate(mem2, camera_xz=xz, within="all").weight <= 0.3
+    # one instance per category: nothing to tell apart within a category
+    solo = _memory(obj.astype(np.float32), ctx.astype(np.float32), np.repeat([1, 2, 3], 6))
+    with pytest.raises(SimViewError, match="two instances"):
+        mctx.calibrate(solo, camera_xz=xz)
+    assert mctx.calibrate(solo, camera_xz=xz, within="all").queries == 18
 
 
 def test_explored_twins_memory_roundtrip(tmp_path, fake_models) -> None:
