@@ -294,13 +294,20 @@ def run_home(base: Path, work: Path, home: str, factor: float, finetune: bool) -
 
 
 def quick_home(
-    base: Path, work: Path, home: str, factor: float, points: int, per_instance: int
+    base: Path,
+    work: Path,
+    home: str,
+    factor: float,
+    points: int,
+    per_instance: int,
+    twin_queries: int,
 ) -> dict:
     """A small-settings run: ``points`` exploration points, ``per_instance`` pool queries each.
 
     The demo's SimView checkpoint of the home embeds a fresh memory of a seeded subset of the
     demo's exploration points (with context crops) and the first ``per_instance`` pool queries
-    of every goal instance; one draw (all of them) is scored.
+    of every goal instance (``twin_queries`` of each goal in an identical set); one draw (all of
+    them) is scored.
     """
     hw = base / "work" / home
     scene_dir = base / "homes" / home
@@ -323,28 +330,36 @@ def quick_home(
     cols = ("instance_id", "crop", "image", "x0", "y0", "x1", "y1")
     t = read_queries(hw / "queries", columns=cols)
     ids = t.array("instance_id", np.int64)
-    rows = np.concatenate([np.flatnonzero(ids == i)[:per_instance] for i in np.unique(ids)])
+    scene = load_scene(scene_dir)
+    twins = identical_sets(scene)
+    rows = np.concatenate(
+        [
+            np.flatnonzero(ids == i)[: twin_queries if int(i) in twins else per_instance]
+            for i in np.unique(ids)
+        ]
+    )
     crops, images = t.files("crop"), t.files("image")
     box = np.stack([t.array(c, np.int64) for c in ("x0", "y0", "x1", "y1")], axis=1)
-    qf = _cached(mem_dir / "qobj.npy", lambda: encoding.embed(enc, [str(crops[r]) for r in rows]))
+    tag = f"{per_instance}-{twin_queries}"
+    qf = _cached(
+        mem_dir / f"qobj-{tag}.npy", lambda: encoding.embed(enc, [str(crops[r]) for r in rows])
+    )
     qc = _cached(
-        mem_dir / "qctx.npy",
+        mem_dir / f"qctx-{tag}.npy",
         lambda: encoding.embed(
             enc, [context_crop(open_rgb(images[r]), tuple(box[r].tolist()), factor) for r in rows]
         ),
     )
-    scene = load_scene(scene_dir)
-    twins = identical_sets(scene)
     cats = {i: ins.category for i, ins in scene.instances.items()}
     cal = calibrate(mem)
     out: dict[str, object] = {"home": home, "points": points, "memory": len(mem)}
     for name, w in (("object only", 0.0), ("object + context", cal.weight)):
-        out[name] = score(mem, qf, qc, ids[rows], w, cats, twins, 1, per_instance, 0)
+        out[name] = score(mem, qf, qc, ids[rows], w, cats, twins, 1, len(rows), 0)
     out["calibration"] = cal.to_json()
     # diagnostic only (uses the query labels, never to choose w): twins / others mAP per w
     sweep = {}
-    for w in (0.0, 0.1, 0.2, 0.3, 0.5, 0.7):
-        r = score(mem, qf, qc, ids[rows], w, cats, twins, 1, per_instance, 0)
+    for w in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7):
+        r = score(mem, qf, qc, ids[rows], w, cats, twins, 1, len(rows), 0)
         sweep[w] = (r["twins.map"], r["twins.same_category"], r["others.map"], r["all.map"])
     out["diagnostic sweep (twins mAP, twins same-class, others mAP, all mAP)"] = sweep
     return out
@@ -395,11 +410,15 @@ def main() -> None:
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
     ap.add_argument("--quick-queries", type=int, default=5)
+    ap.add_argument("--quick-twin-queries", type=int, default=30)
     args = ap.parse_args()
     if args.quick is not None:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
         for h in args.homes:
-            r = quick_home(args.base, args.work, h, args.factor, args.quick, args.quick_queries)
+            r = quick_home(
+                args.base, args.work, h, args.factor, args.quick, args.quick_queries,
+                args.quick_twin_queries,
+            )  # fmt: skip
             print(json.dumps(r, indent=1))
         return
     if args.table:

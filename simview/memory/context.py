@@ -6,7 +6,11 @@ z_{i,n} (the square crop, as in SimView §III-A-3) and the context feature c_{i,
 crop of the same box). A query gives an object feature q and a context feature q_c (its crop
 and the context crop around the same box of the photo). Each view is scored by
 
-    s_{i,n} = (1 - w) cos(z_{i,n}, q) + w cos(c_{i,n}, q_c)
+    s_{i,n} = (1 - w) cos(z_{i,n}, q) + w cos(r_{i,n}, r_q),
+
+where r is the *residual* context feature: the context feature with its component along the
+same view's object feature removed, ``r = normalise(c - (c·z) z)`` (what the surroundings say
+beyond the object itself, which fills the middle of every context crop),
 
 and each instance by its best view, ``m_i = max_n s_{i,n}`` (max over views, as eq. 2);
 ``w = 0`` is the paper's retrieval. Combining per view keeps the object and its surroundings
@@ -50,6 +54,7 @@ __all__ = [
     "photo_views",
     "query_context_crops",
     "rank_with_context",
+    "residual",
     "retrieve_with_context",
 ]
 
@@ -118,6 +123,18 @@ def _need_context(memory: Memory) -> np.ndarray:
     return memory.context
 
 
+def residual(ctx: np.ndarray, obj: np.ndarray) -> np.ndarray:
+    """(N, d) context features minus their component along the object features, L2-normalised.
+
+    A row whose context is (almost) its object feature gives a zero row (it says nothing).
+    """
+    c = np.asarray(ctx, np.float32)
+    z = np.asarray(obj, np.float32)
+    r = c - np.sum(c * z, axis=1, keepdims=True) * z
+    n = np.linalg.norm(r, axis=1, keepdims=True)
+    return np.where(n > 1e-4, r / np.maximum(n, 1e-12), 0.0).astype(np.float32)
+
+
 def _segment_max(s: np.ndarray, starts: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Per-segment max of (B, N) scores and the first column holding it."""
     m = np.maximum.reduceat(s, starts, axis=1)
@@ -166,7 +183,8 @@ def context_scores(
     n = len(memory)
     starts = memory.segment_starts
     vec = np.asarray(memory.vectors, np.float32)
-    cv = np.asarray(ctx, np.float32)
+    cv = residual(ctx, vec)
+    q_ctx = residual(q_ctx, q_obj)
     scores = np.empty((len(q_obj), len(starts)), np.float32)
     best = np.empty((len(q_obj), len(starts)), np.int64)
     for a in range(0, len(q_obj), _CHUNK):
@@ -367,7 +385,8 @@ def retrieve_with_context(
     cats = dict(zip(memory.segment_ids.tolist(), memory.segment_categories.tolist(), strict=True))
     pos = dict(zip(memory.segment_ids.tolist(), memory.segment_positions.tolist(), strict=True))
     vec = np.asarray(memory.vectors, np.float32)
-    cv = np.asarray(memory.context, np.float32)
+    cv = residual(np.asarray(memory.context), vec)
+    q_res = residual(q_ctx, q_obj)
     out = []
     for i in range(len(r.ids)):
         ranked = []
@@ -385,7 +404,7 @@ def retrieve_with_context(
                     None if np.isnan(p[0]) else (float(p[0]), float(p[1]), float(p[2])),
                 )
             )
-        rows = (1.0 - weight) * (vec @ q_obj[i]) + weight * (cv @ q_ctx[i])
+        rows = (1.0 - weight) * (vec @ q_obj[i]) + weight * (cv @ q_res[i])
         near = np.argsort(-rows, kind="stable")[:top_k]
         hits = tuple(
             ObservationHit(

@@ -100,7 +100,12 @@ def test_scores_equal_brute_force() -> None:
     q, qc = unit_rows(rng, 7, 16), unit_rows(rng, 7, 16)
     for w in (0.0, 0.3, 1.0):
         s, best = mctx.context_scores(mem, q, qc, w)
-        full = (1 - w) * q @ np.asarray(mem.vectors).T + w * qc @ np.asarray(mem.context).T
+        v, c = np.asarray(mem.vectors, np.float64), np.asarray(mem.context, np.float64)
+        rc = c - (c * v).sum(1, keepdims=True) * v
+        rc /= np.linalg.norm(rc, axis=1, keepdims=True)
+        rq = qc - (qc * q).sum(1, keepdims=True) * q
+        rq /= np.linalg.norm(rq, axis=1, keepdims=True)
+        full = (1 - w) * q @ v.T + w * rq @ rc.T
         for k, iid in enumerate(mem.segment_ids):
             rows = np.flatnonzero(mem.instance_id == iid)
             np.testing.assert_allclose(s[:, k], full[:, rows].max(axis=1), rtol=1e-5, atol=1e-6)
@@ -287,3 +292,15 @@ def test_table_context_columns_all_or_none(tmp_path) -> None:
     t = read_observations(tmp_path / "obs", check_crops=True)
     assert set(CONTEXT_COLUMNS.names) <= set(t.column_names)
     assert t.files("context")[0].is_file()
+
+
+def test_residual_is_orthogonal_unit() -> None:
+    from memory_helpers import unit_rows
+
+    rng = np.random.default_rng(5)
+    z, c = unit_rows(rng, 9, 12), unit_rows(rng, 9, 12)
+    c[0] = z[0]  # a context that is its object: nothing left
+    r = mctx.residual(c, z)
+    np.testing.assert_allclose((r * z).sum(1), 0, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(r[1:], axis=1), 1, atol=1e-5)
+    assert np.all(r[0] == 0)
