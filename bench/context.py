@@ -301,6 +301,7 @@ def quick_home(
     points: int,
     per_instance: int,
     twin_queries: int,
+    pretrained: bool = False,
 ) -> dict:
     """A small-settings run: ``points`` exploration points, ``per_instance`` pool queries each.
 
@@ -320,12 +321,13 @@ def quick_home(
     if not (obs / "observations.parquet").is_file():
         explore(load_scene(scene_dir), obs, cfg, scene_dir=scene_dir, overwrite=True)
     sim = next(d for d in (hw / "finetune").iterdir() if (d / "simview.pt").is_file())
-    enc = encoding.build_encoder(f"simview:{sim / 'simview.pt'}")
-    mem_dir = obs.with_name(obs.name + "-memory")
+    spec = "effnet-lite0" if pretrained else f"simview:{sim / 'simview.pt'}"
+    enc = encoding.build_encoder(spec)
+    mem_dir = obs.with_name(obs.name + ("-pretrained" if pretrained else "-memory"))
     if (mem_dir / "header.json").is_file():
         mem = Memory.load(mem_dir, mmap=False)
     else:
-        mem = Memory.build(obs, enc, encoder_spec=f"simview:{sim / 'simview.pt'}")
+        mem = Memory.build(obs, enc, encoder_spec=spec)
         mem.save(mem_dir)
     cols = ("instance_id", "crop", "image", "x0", "y0", "x1", "y1")
     t = read_queries(hw / "queries", columns=cols)
@@ -352,7 +354,7 @@ def quick_home(
     )
     cats = {i: ins.category for i, ins in scene.instances.items()}
     cal = calibrate(mem)
-    out: dict[str, object] = {"home": home, "points": points, "memory": len(mem)}
+    out: dict[str, object] = {"home": home, "points": points, "memory": len(mem), "spec": spec}
     for name, w in (("object only", 0.0), ("object + context", cal.weight)):
         out[name] = score(mem, qf, qc, ids[rows], w, cats, twins, 1, len(rows), 0)
     out["calibration"] = cal.to_json()
@@ -411,13 +413,14 @@ def main() -> None:
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
     ap.add_argument("--quick-queries", type=int, default=5)
     ap.add_argument("--quick-twin-queries", type=int, default=30)
+    ap.add_argument("--quick-pretrained", action="store_true", help="the pretrained encoder")
     args = ap.parse_args()
     if args.quick is not None:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
         for h in args.homes:
             r = quick_home(
                 args.base, args.work, h, args.factor, args.quick, args.quick_queries,
-                args.quick_twin_queries,
+                args.quick_twin_queries, args.quick_pretrained,
             )  # fmt: skip
             print(json.dumps(r, indent=1))
         return
