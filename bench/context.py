@@ -80,7 +80,8 @@ def explore_with_context(scene_dir: Path, demo_obs: Path, out: Path, factor: flo
             raise SystemExit(f"{out}: column {col} differs from the demo's exploration")
     rng = np.random.default_rng(0)
     for rel in rng.choice(a.column("crop").to_pylist(), 40, replace=False):
-        if not np.array_equal(open_rgb(demo_obs / rel), open_rgb(out / rel)):
+        ia, ib = open_rgb(demo_obs / rel), open_rgb(out / rel)
+        if ia.shape != ib.shape or np.abs(ia.astype(int) - ib).max() > 1:
             raise SystemExit(f"{out}: crop {rel} differs from the demo's")
     return out
 

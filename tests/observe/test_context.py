@@ -69,3 +69,40 @@ def test_large_context_is_shrunk_to_max_side() -> None:
     out = context_crop(rgb, (100, 100, 300, 300), 2.0, max_side=128)
     assert out.shape == (128, 128, 3) and out.dtype == np.uint8
     assert np.all(out[40:88, 40:88] == 7)  # the centre is the frame
+
+
+def test_explore_with_context_keeps_the_crops_and_cuts_context_from_the_frame(room, tmp_path):
+    """Same rows and crops as without context; each context crop is the frame's (re-rendered)."""
+    from PIL import Image
+
+    from simview.observe.crops import CropConfig
+    from simview.observe.explore import ExploreConfig, explore, explore_renderer, frame_seed
+    from simview.observe.freespace import compute_free_space
+    from simview.observe.table import read_observations
+    from simview.render import Camera, Pose
+
+    fs = compute_free_space(room)
+    small = dict(width=160, height=120, crops=CropConfig(min_area=60, min_side=8))
+    base = ExploreConfig(spacing=0.6, headings=4, max_points=4, workers=1, **small)
+    ctx = ExploreConfig(spacing=0.6, headings=4, max_points=4, workers=1, context=2.0, **small)
+    explore(room, tmp_path / "a", base, free_space=fs)
+    explore(room, tmp_path / "b", ctx, free_space=fs)
+    a, b = read_observations(tmp_path / "a"), read_observations(tmp_path / "b")
+    assert "context" not in a.column_names and len(a) == len(b) > 0
+    for col in ("obs_id", "instance_id", "frame_id", "x0", "y0", "x1", "y1", "crop"):
+        assert a.values(col) == b.values(col)
+    for pa_, pb in zip(a.files("crop"), b.files("crop"), strict=True):
+        ia, ib = np.asarray(Image.open(pa_)), np.asarray(Image.open(pb))
+        assert ia.shape == ib.shape and np.abs(ia.astype(int) - ib).max() <= 1
+    assert set(b.values("context_factor")) == {2.0}
+    r = explore_renderer(room, ctx)
+    cam = Camera(ctx.width, ctx.height, ctx.hfov)
+    rows = b.table.to_pylist()
+    for row, path in list(zip(rows, b.files("context"), strict=True))[:6]:
+        pose = Pose(
+            (row["pos_x"], row["pos_y"], row["pos_z"]), (row["qx"], row["qy"], row["qz"], row["qw"])
+        )
+        fr = r.render(cam, pose, seed=frame_seed(ctx, row["frame_id"]))
+        want = context_crop(fr.rgb, (row["x0"], row["y0"], row["x1"], row["y1"]), 2.0)
+        got = np.asarray(Image.open(path).convert("RGB"))
+        assert got.shape == want.shape and np.abs(got.astype(int) - want).max() <= 1
