@@ -119,6 +119,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         default=0.0,
         help="with --frames-only: scale of the seeded depth noise (1 = Kinect v1; default 0)",
     )
+    p.add_argument(
+        "--context",
+        type=float,
+        nargs="?",
+        const=2.0,
+        default=None,
+        metavar="FACTOR",
+        help="also write context crops grown FACTOR times the crop side (2.0 when no FACTOR)",
+    )
     p.set_defaults(func=_explore)
 
     q = sub.add_parser(
@@ -203,6 +212,7 @@ def _explore(args: argparse.Namespace) -> int:
         workers=args.workers,
         free_space=fs_cfg,
         crops=crop_cfg,
+        context=args.context,
     )
     if args.frames_only:
         return _record(args, cfg)

@@ -133,6 +133,7 @@ def answer_queries(
     crop: str = "full",
     boxes: Sequence[tuple[int, int, int, int] | None] | None = None,
     selective: SelectiveVerifier | None = None,
+    context_weight: float | None = None,
 ) -> list[QueryAnswer]:
     """Retrieve the instance for each query image.
 
@@ -159,6 +160,8 @@ def answer_queries(
             (:func:`simview.memory.verification.load_verifier`): each query is re-ranked only
             when its calibrated confidence is below the memory's threshold (then ``verify`` is
             not used).
+        context_weight: the context weight w for a memory with context features and queries
+            with boxes (default: calibrated on the memory, :mod:`simview.memory.context`).
 
     Returns:
         One answer per image, in order.
@@ -178,6 +181,16 @@ def answer_queries(
         encoder = memory_encoder(memory, weights)
     else:
         memory.check_encoder(encoder)
+    if boxes is not None and memory.context is not None:
+        # A memory with context features: the box's square crop and its context crop.
+        if verify is not None or selective is not None:
+            raise SimViewError("verification of whole-photo queries with boxes is not supported")
+        if any(b is None for b in boxes):
+            raise SimViewError("a memory with context features needs a box for every photo")
+        return _answer_photos(
+            memory, images, decoded, boxes, encoder, top_k, n_instances, batch_size, precision,
+            context_weight,
+        )  # fmt: skip
     t0 = time.perf_counter()
     n_take = n_instances
     if verify is not None and n_instances is not None:
@@ -225,4 +238,42 @@ def answer_queries(
     return [
         QueryAnswer(str(img), r, float(sec), reg)
         for img, r, sec, reg in zip(images, rankings, seconds, regions, strict=True)
+    ]
+
+
+def _answer_photos(
+    memory: Memory,
+    images: Sequence[Path | str],
+    decoded: list[tuple[Path, np.ndarray]],
+    boxes: Sequence[tuple[int, int, int, int] | None],
+    encoder: Encoder,
+    top_k: int,
+    n_instances: int | None,
+    batch_size: int,
+    precision: str,
+    context_weight: float | None,
+) -> list[QueryAnswer]:
+    """Whole photos with known boxes: object crop, and context when the memory has it."""
+    from simview.memory import context as mctx
+
+    if len(boxes) != len(decoded):
+        raise SimViewError(f"{len(decoded)} query images but {len(boxes)} boxes")
+    t0 = time.perf_counter()
+    rgbs = [rgb for _, rgb in decoded]
+    factor = memory.header.context_factor
+    given = [b for b in boxes if b is not None]
+    obj, ctx = mctx.photo_views(rgbs, given, factor if factor is not None else 1.0)
+    q = encoding.embed(encoder, obj, batch_size=batch_size, precision=precision)
+    if memory.context is None:
+        rankings = retrieve(memory, q, top_k=top_k, n_instances=n_instances, encoder=encoder)
+    else:
+        qc = encoding.embed(encoder, ctx, batch_size=batch_size, precision=precision)
+        w = mctx.calibrate(memory).weight if context_weight is None else context_weight
+        rankings = mctx.retrieve_with_context(
+            memory, q, qc, w, top_k=top_k, n_instances=n_instances
+        )
+    per = (time.perf_counter() - t0) / max(len(rgbs), 1)
+    return [
+        QueryAnswer(str(img), r, per, box)
+        for img, r, box in zip(images, rankings, given, strict=True)
     ]

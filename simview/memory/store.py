@@ -13,13 +13,10 @@ id is kept in ``source_obs_id``. All sources must describe the same scene.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
-import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -39,9 +36,13 @@ from simview.memory.files import (
     Source,
     load_memory_dir,
     save_memory_dir,
-    vec3,
 )
-from simview.observe.table import read_observations as read_observation_table
+from simview.memory.sources import (
+    ObservationSet,
+    merge_instances,
+    read_all,
+    read_observations,
+)
 
 if TYPE_CHECKING:
     from simview.models import Encoder
@@ -58,124 +59,6 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class ObservationSet:
-    """Observations read from one observation directory (crops not yet embedded).
-
-    Attributes:
-        path: absolute observation directory.
-        obs_id: (n,) int64 obs ids as in the directory.
-        instance_id: (n,) int32.
-        category: (n,) object str, the row's category.
-        crop: (n,) object str absolute crop paths.
-        instances: instance records of the map (from ``instances.json``).
-        scene: scene name or None.
-        scene_dir: absolute scene directory or None.
-        free_space_dir: the directory when it holds ``free_space.npy``, else None.
-        fingerprint: sha256 of the table file and the crops' names and sizes
-            (:func:`fingerprint`).
-    """
-
-    path: Path
-    obs_id: np.ndarray
-    instance_id: np.ndarray
-    category: np.ndarray
-    crop: np.ndarray
-    instances: dict[int, InstanceRecord] = field(default_factory=dict)
-    scene: str | None = None
-    scene_dir: str | None = None
-    free_space_dir: str | None = None
-    fingerprint: str | None = None
-
-
-def fingerprint(table_path: Path, crops: Sequence[str]) -> str:
-    """A cheap content fingerprint of an observation directory.
-
-    sha256 over the bytes of its table, then each crop's relative name and size in bytes; two
-    byte-identical copies of one directory give the same value wherever they are.
-    """
-    h = hashlib.sha256()
-    with open(table_path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    root = table_path.parent
-    for c in crops:
-        h.update(f"\0{os.path.relpath(c, root)}\0{os.path.getsize(c)}".encode())
-    return h.hexdigest()
-
-
-def read_observations(obs_dir: Path | str) -> ObservationSet:
-    """Read an observation directory's table and ``instances.json`` (docs/contracts.md, observe).
-
-    Raises:
-        SimViewError: when the directory, its table or a crop is missing, a crop path leaves the
-            directory, an instance id is <= 0, or the table is empty.
-    """
-    d = Path(obs_dir).expanduser().resolve()
-    table = read_observation_table(
-        d, columns=("obs_id", "instance_id", "crop"), optional=("category",)
-    )
-    where = table.path
-    if table.num_rows == 0:
-        raise SimViewError(f"{where}: the observation table is empty; nothing to register")
-    obs_id = table.array("obs_id", np.int64)
-    if len(np.unique(obs_id)) != len(obs_id):
-        raise SimViewError(f"{where}: obs_id values are not unique")
-    for name in ("obs_id", "instance_id"):
-        if table.table.column(name).null_count:
-            raise SimViewError(f"{where}: {name} has null values")
-    inst = table.array("instance_id", np.int64)
-    if inst.min() <= 0 or inst.max() > np.iinfo(np.int32).max:
-        bad = int(inst[(inst <= 0) | (inst > np.iinfo(np.int32).max)][0])
-        raise SimViewError(
-            f"{where}: instance_id {bad} is not a valid instance (ids are 1..2^31-1; 0 is "
-            "background); drop those rows"
-        )
-    inst = inst.astype(np.int32)
-    if "category" in table.column_names:
-        cat = np.asarray(
-            [str(c) if c is not None else "unknown" for c in table.values("category")],
-            dtype=object,
-        )
-    else:
-        cat = np.full(len(obs_id), "unknown", dtype=object)
-    crops = np.asarray([str(c.resolve()) for c in table.files("crop")], object)
-    # Checking every crop first keeps a long embedding run from failing at its end.
-    for c in crops:
-        if not Path(c).is_file():
-            raise SimViewError(f"{where}: crop file {c} does not exist")
-
-    records: dict[int, InstanceRecord] = {}
-    scene = scene_dir = None
-    ij = d / "instances.json"
-    if ij.is_file():
-        try:
-            meta = json.loads(ij.read_text())
-            scene = meta.get("scene")
-            scene_dir = meta.get("scene_dir")
-            for ent in meta.get("instances", []):
-                iid = int(ent["id"])
-                region = ent.get("region")
-                records[iid] = InstanceRecord(
-                    instance_id=iid,
-                    category=str(ent.get("category", "unknown")),
-                    region=-1 if region is None else int(region),
-                    centroid=vec3(ent.get("centroid")),
-                    bounds_min=vec3(ent.get("bounds_min")),
-                    bounds_max=vec3(ent.get("bounds_max")),
-                    n_obs=0,
-                )
-        except (ValueError, KeyError, TypeError) as e:
-            raise SimViewError(f"{ij}: malformed instances.json ({e})") from None
-    else:
-        log.warning("%s: no instances.json; instance positions are unknown", d)
-    if scene_dir is not None:
-        scene_dir = str(Path(scene_dir).expanduser().resolve())
-    fs_dir = str(d) if (d / "free_space.npy").is_file() else None
-    fp = fingerprint(table.path, crops.tolist())
-    return ObservationSet(d, obs_id, inst, cat, crops, records, scene, scene_dir, fs_dir, fp)
 
 
 class Memory:
@@ -195,6 +78,8 @@ class Memory:
         instances: instance id → :class:`InstanceRecord` (every instance of the map).
         segment_starts: (K,) int64 first row of each instance with vectors.
         segment_ids: (K,) int32 instance id of each segment.
+        context: (N, d) context features (row i: row i's context crop), or None
+            (:mod:`simview.memory.context`); ``header.context_factor`` is their growth factor.
     """
 
     def __init__(
@@ -208,8 +93,13 @@ class Memory:
         source_obs_id: np.ndarray,
         instances: dict[int, InstanceRecord],
         calibration: Calibration | None = None,
+        context: np.ndarray | None = None,
     ) -> None:
         n = len(vectors)
+        if (context is None) != (header.context_factor is None):
+            raise SimViewError("context features and the header's context_factor go together")
+        if context is not None and context.shape != vectors.shape:
+            raise SimViewError(f"context must be {vectors.shape}, got {context.shape}")
         if vectors.ndim != 2 or vectors.shape[1] != header.dim:
             raise SimViewError(f"vectors must be (N, {header.dim}), got {vectors.shape}")
         if not all(len(a) == n for a in (obs_id, instance_id, crop, source, source_obs_id)):
@@ -226,6 +116,7 @@ class Memory:
         self.instances = instances
         #: The "is it in this home" calibration (``calibration.json``), None = uncalibrated.
         self.calibration = calibration
+        self.context = context
         change = np.r_[True, instance_id[1:] != instance_id[:-1]] if n else np.zeros(0, bool)
         self.segment_starts = np.flatnonzero(change).astype(np.int64)
         self.segment_ids = instance_id[self.segment_starts].astype(np.int32)
@@ -296,8 +187,12 @@ class Memory:
         precision: str = "auto",
         dtype: str = "float32",
         progress: bool = False,
+        context: bool = True,
     ) -> Memory:
         """Embed every crop of one or more observation directories.
+
+        When every directory has context crops (``simview explore --context``) of one factor
+        and ``context`` is true, they are embedded too, as the memory's context features.
 
         Args:
             obs_dirs: observation directories (docs/contracts.md), all of the same scene.
@@ -309,6 +204,7 @@ class Memory:
             precision: ``"auto"``, ``"fp32"`` or ``"bf16"``.
             dtype: stored vector dtype, ``"float32"`` or ``"float16"``.
             progress: show a progress bar while embedding.
+            context: embed the context crops when the directories have them.
 
         Raises:
             SimViewError: on a bad observation directory, an empty table or mixed scenes.
@@ -316,7 +212,11 @@ class Memory:
         if dtype not in DTYPES:
             raise SimViewError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
         sig = encoding.signature_of(encoder)
-        sets = _read_all(obs_dirs)
+        sets = read_all(obs_dirs)
+        factors = {s.context_factor for s in sets}
+        factor = factors.pop() if context and len(factors) == 1 else None
+        if context and factor is None and any(s.context is not None for s in sets):
+            log.warning("context crops are left out: not every directory has them at one factor")
         header = MemoryHeader(
             encoder=sig.name,
             encoder_spec=encoder_spec or sig.name,
@@ -329,6 +229,7 @@ class Memory:
             n_instances=0,
             sources=(),
             precision=precision,
+            context_factor=factor,
         )
         empty = cls(
             header,
@@ -339,6 +240,7 @@ class Memory:
             np.zeros(0, np.int32),
             np.zeros(0, np.int64),
             {},
+            None if factor is None else np.zeros((0, sig.dim), dtype),
         )
         return empty._extend(sets, encoder, batch_size, precision, progress)
 
@@ -353,12 +255,15 @@ class Memory:
     ) -> Memory:
         """A new memory with the observations of more directories added.
 
+        A memory with context features needs context crops of the same factor in every new
+        directory.
+
         Raises:
             SimViewError: when ``encoder`` differs from the memory's, a directory is already in
-                the memory, or the scenes differ.
+                the memory, the scenes differ, or context crops are missing.
         """
         self.check_encoder(encoder)
-        sets = _read_all(obs_dirs)
+        sets = read_all(obs_dirs)
         known = {s.path for s in self.header.sources}
         prints = {s.fingerprint: s.path for s in self.header.sources if s.fingerprint}
         for s in sets:
@@ -368,6 +273,12 @@ class Memory:
                 raise SimViewError(
                     f"{s.path} holds the same observations as {prints[s.fingerprint]}, which is "
                     "already registered in this memory (a copy?); nothing appended"
+                )
+            f = self.header.context_factor
+            if f is not None and (s.context is None or s.context_factor != f):
+                raise SimViewError(
+                    f"{s.path} has no context crops of factor {f:g}, which this memory holds; "
+                    f"explore it again with `simview explore --context {f:g}`"
                 )
         return self._extend(sets, encoder, batch_size, precision, progress)
 
@@ -389,7 +300,13 @@ class Memory:
         vec = encoding.embed(
             encoder, list(crops), batch_size=batch_size, precision=precision, progress=progress
         )
-        return self._extend_vectors(sets, vec, precision)
+        ctx_vec = None
+        if self.context is not None:
+            paths = [p for s in sets if s.context is not None for p in s.context]
+            ctx_vec = encoding.embed(
+                encoder, paths, batch_size=batch_size, precision=precision, progress=progress
+            )
+        return self._extend_vectors(sets, vec, precision, ctx_vec)
 
     @classmethod
     def from_vectors(
@@ -422,7 +339,7 @@ class Memory:
         """
         if dtype not in DTYPES:
             raise SimViewError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
-        (s,) = _read_all([obs_dir])
+        (s,) = read_all([obs_dir])
         vectors = np.asarray(vectors, np.float32)
         if obs_ids is not None:
             obs_ids = np.asarray(obs_ids, np.int64)
@@ -465,11 +382,15 @@ class Memory:
         return empty._extend_vectors([s], vectors, precision)
 
     def _extend_vectors(
-        self, sets: list[ObservationSet], vec: np.ndarray, precision: str
+        self,
+        sets: list[ObservationSet],
+        vec: np.ndarray,
+        precision: str,
+        ctx_vec: np.ndarray | None = None,
     ) -> Memory:
         instances = dict(self.instances)
         for s in sets:
-            _merge_instances(instances, s)
+            merge_instances(instances, s)
         crops = np.concatenate([s.crop for s in sets])
         if vec.shape != (len(crops), self.header.dim):
             raise SimViewError(
@@ -477,6 +398,8 @@ class Memory:
                 f"({len(crops)}, {self.header.dim})"
             )
         encoding.check_unit_rows(vec, "embedded features")
+        if ctx_vec is not None:
+            encoding.check_unit_rows(ctx_vec, "embedded context features")
         sources = list(self.header.sources)
         next_id = int(self.obs_id.max()) + 1 if len(self) else 0
         ids, src_idx = [], []
@@ -521,6 +444,11 @@ class Memory:
             np.concatenate([self.source, *src_idx])[order],
             np.concatenate([self.source_obs_id, *[s.obs_id for s in sets]])[order],
             instances,
+            context=None
+            if self.context is None or ctx_vec is None
+            else np.ascontiguousarray(
+                np.concatenate([np.asarray(self.context), ctx_vec.astype(dtype)])[order]
+            ),
         )
 
     # ------------------------------------------------------------------ persistence
@@ -541,6 +469,7 @@ class Memory:
                 self.source_obs_id,
                 self.instances,
                 self.calibration,
+                self.context,
             ),
             out_dir,
         )
@@ -569,36 +498,5 @@ class Memory:
             c.source_obs_id,
             c.instances,
             c.calibration,
+            c.context,
         )
-
-
-def _read_all(obs_dirs: Sequence[Path | str] | Path | str) -> list[ObservationSet]:
-    dirs = [obs_dirs] if isinstance(obs_dirs, str | Path) else list(obs_dirs)
-    if not dirs:
-        raise SimViewError("no observation directory given")
-    sets = [read_observations(p) for p in dirs]
-    paths = [s.path for s in sets]
-    if len(set(paths)) != len(paths):
-        raise SimViewError("the same observation directory is given twice")
-    prints = [s.fingerprint for s in sets]
-    if len(set(prints)) != len(prints):
-        raise SimViewError("two of the observation directories given are copies of each other")
-    return sets
-
-
-def _merge_instances(instances: dict[int, InstanceRecord], s: ObservationSet) -> None:
-    """Add the instances of ``s`` (from instances.json, else from its rows) to ``instances``."""
-    for iid, rec in s.instances.items():
-        old = instances.get(iid)
-        if old is None or old.centroid is None:
-            instances[iid] = rec
-        elif old.category != rec.category:
-            raise SimViewError(
-                f"{s.path}: instance {iid} is a {rec.category!r} there but a {old.category!r} "
-                "in the memory; these observations are of a different map"
-            )
-    ids, first = np.unique(s.instance_id, return_index=True)
-    for iid, k in zip(ids.tolist(), first.tolist(), strict=True):
-        if iid not in instances:
-            log.warning("%s: instance %d is not in instances.json; position unknown", s.path, iid)
-            instances[iid] = InstanceRecord(iid, str(s.category[k]), -1, None, None, None, 0)
