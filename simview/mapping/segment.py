@@ -14,9 +14,9 @@
    mean colour first (average linkage: the merged pieces' area-weighted mean colours are compared),
    while their mean colours differ by at most ``merge_color``. Pieces of one material meeting at a
    crease (a chair's seat and back) become one object; two touching objects of different colour
-   stay two. Then *size*: an object under ``min_object_area`` m² joins the neighbour it shares the
-   longest boundary with (*support and contact*: a small piece resting on or against a larger
-   one), and one with no neighbour is dropped (id 0: fusion noise).
+   stay two. *Support*: a piece whose bottom rests on the top of another, with its footprint
+   inside the other's (a TV on a cabinet, a lamp on a table), is not merged with it by colour. Then *size*: an object under ``min_object_area`` m² joins the neighbour it shares the
+   longest boundary with (a small piece resting on or against a larger one), and one with no neighbour is dropped (id 0: fusion noise).
 
 Known limits: two touching objects of the same colour become one; objects flush against a wall
 share the wall's plane only if their colour matches it.
@@ -45,6 +45,10 @@ class SegmentConfig:
         min_segment_faces: smallest over-segment, faces.
         merge_color: largest mean-colour distance of neighbouring segments merged into one object.
         min_object_area: m²; smaller objects join their neighbour or are dropped.
+        support: never merge by colour a piece whose bottom rests on the top of another and
+            whose footprint lies inside the other's (a TV on a cabinet), within
+            ``support_tolerance`` metres.
+        support_tolerance: metres, see ``support``.
         planes: structural-surface settings.
     """
 
@@ -53,6 +57,8 @@ class SegmentConfig:
     min_segment_faces: int = 30
     merge_color: float = 0.25
     min_object_area: float = 0.08
+    support: bool = True
+    support_tolerance: float = 0.06
     planes: PlaneConfig = field(default_factory=PlaneConfig)
 
 
@@ -145,6 +151,17 @@ def _boundaries(lab: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndar
     return uniq, counts
 
 
+def _segment_boxes(g: FaceGraph, seg: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) lower and upper corners of each segment's faces."""
+    tri = g.vertices[g.faces]
+    sel = np.flatnonzero(seg >= 0)
+    order = sel[np.argsort(seg[sel], kind="stable")]
+    starts = np.searchsorted(seg[order], np.arange(n))
+    lo = np.minimum.reduceat(tri[order].min(axis=1), starts, axis=0)
+    hi = np.maximum.reduceat(tri[order].max(axis=1), starts, axis=0)
+    return lo, hi
+
+
 def merge_objects(g: FaceGraph, seg: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     """Merge over-segments into objects by colour, then by size (see the module docstring).
 
@@ -173,6 +190,16 @@ def merge_objects(g: FaceGraph, seg: np.ndarray, cfg: SegmentConfig) -> np.ndarr
     mean = csum / np.maximum(area, 1e-12)[:, None]
     dist = np.linalg.norm(mean[rag[:, 0]] - mean[rag[:, 1]], axis=1) / np.sqrt(3.0)
     asum, cs = area.tolist(), [row for row in csum]
+    lo, hi = _segment_boxes(g, seg, n)
+    tol = cfg.support_tolerance
+
+    def rests_on(a: int, b: int) -> bool:
+        """Piece b stands on piece a: b's bottom at a's top, b's footprint inside a's."""
+        if abs(lo[b][1] - hi[a][1]) > tol:
+            return False
+        return bool(np.all(lo[b][[0, 2]] >= lo[a][[0, 2]] - tol) and
+                    np.all(hi[b][[0, 2]] <= hi[a][[0, 2]] + tol))  # fmt: skip
+
     for e in np.argsort(dist, kind="stable").tolist():
         if dist[e] > cfg.merge_color:
             break
@@ -182,7 +209,11 @@ def merge_objects(g: FaceGraph, seg: np.ndarray, cfg: SegmentConfig) -> np.ndarr
         ma, mb = cs[ra] / max(asum[ra], 1e-12), cs[rb] / max(asum[rb], 1e-12)
         if float(np.linalg.norm(ma - mb)) / np.sqrt(3.0) > cfg.merge_color:
             continue
+        if cfg.support and (rests_on(ra, rb) or rests_on(rb, ra)):
+            continue
         parent[rb] = ra
+        lo[ra] = np.minimum(lo[ra], lo[rb])
+        hi[ra] = np.maximum(hi[ra], hi[rb])
         asum[ra] += asum[rb]
         cs[ra] = cs[ra] + cs[rb]
     obj = np.array([_find(parent, i) for i in range(n)], np.int64)
