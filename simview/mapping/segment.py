@@ -15,8 +15,10 @@
    while their mean colours differ by at most ``merge_color``. Pieces of one material meeting at a
    crease (a chair's seat and back) become one object; two touching objects of different colour
    stay two. *Support*: a piece whose bottom rests on the top of another, with its footprint
-   inside the other's (a TV on a cabinet, a lamp on a table), is not merged with it by colour. Then *size*: an object under ``min_object_area`` m² joins the neighbour it shares the
-   longest boundary with (a small piece resting on or against a larger one), and one with no neighbour is dropped (id 0: fusion noise).
+   inside the other's (a TV on a cabinet, a lamp on a table), is not merged with it by colour.
+   Then *size*: an object under ``min_object_area`` m² joins the neighbour it shares the longest
+   boundary with (a small piece resting on or against a larger one), and one with no neighbour
+   is dropped (id 0: fusion noise).
 
 Known limits: two touching objects of the same colour become one; objects flush against a wall
 share the wall's plane only if their colour matches it.
