@@ -21,6 +21,11 @@ SEPARATED = [
     ((1.0, 0.4, -0.8), (0.6, 0.8, 0.4), (30, 160, 40)),
     ((0.0, 0.3, 1.1), (0.8, 0.6, 0.5), (40, 60, 200)),
 ]
+#: a dark "TV" standing on a dark "cabinet" of the same colour: split by the support rule only
+STACKED = [
+    ((0.0, 0.3, 0.0), (1.0, 0.6, 0.5), (40, 40, 45)),
+    ((0.0, 0.85, 0.0), (0.6, 0.5, 0.1), (40, 40, 45)),
+]
 TOUCHING = [
     ((-0.3, 0.25, 0.0), (0.6, 0.5, 0.6), (200, 30, 30)),
     ((0.3, 0.4, 0.0), (0.6, 0.8, 0.6), (40, 60, 200)),
@@ -35,7 +40,9 @@ def _built(boxes: list, tmp: Path) -> tuple[Scene, Scene]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("boxes", [SEPARATED, TOUCHING], ids=["separated", "touching"])
+@pytest.mark.parametrize(
+    "boxes", [SEPARATED, TOUCHING, STACKED], ids=["separated", "touching", "stacked"]
+)
 def test_each_object_is_recovered(boxes: list, tmp_path: Path) -> None:
     built, gt = _built(boxes, tmp_path)
     m = match_map(built, gt)
