@@ -36,12 +36,14 @@ def test_two_homes_report_conditions_and_open_set(tmp_path, monkeypatch, tiny_sc
         for cond in ("rendered-crop", "phone-whole"):
             s = m["open_set"][cond]
             assert 0.0 <= s["auroc"]["mean"] <= 1.0 and s["negatives"] > 0
-    # the phone pool is derived from the rendered one: same rows, JPEG images
+    # the phone pool photographs the scored rows of the rendered one: JPEG images
     work = out / "work" / "home-a"
-    assert sorted(p.suffix for p in (work / "queries-phone" / "images").iterdir()) == [
-        ".jpg"
-    ] * len(list((work / "queries" / "images").iterdir()))
+    photos = sorted((work / "queries-phone" / "images").iterdir())
+    n = qc["methods"][0]["homes"]["home-a"]["conditions"]["phone-crop"]["queries"]
+    assert len(photos) == n and all(p.suffix == ".jpg" for p in photos)
+    assert {p.stem for p in photos} <= {p.stem for p in (work / "queries" / "images").iterdir()}
     md = (out / "tables.md").read_text()
     assert "Query conditions — mAP, average over homes" in md and "Not in this home" in md
-    assert json.loads((out / "results.json").read_text())["query_conditions"] == qc
+    back = json.loads((out / "results.json").read_text())["query_conditions"]
+    assert json.dumps(back, sort_keys=True) == json.dumps(qc, sort_keys=True)
     assert np.isfinite(qc["methods"][0]["average"]["phone-whole"]["map"])
