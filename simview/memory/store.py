@@ -92,6 +92,7 @@ class Memory:
         source: np.ndarray,
         source_obs_id: np.ndarray,
         instances: dict[int, InstanceRecord],
+        *,
         calibration: Calibration | None = None,
         context: np.ndarray | None = None,
     ) -> None:
@@ -240,7 +241,7 @@ class Memory:
             np.zeros(0, np.int32),
             np.zeros(0, np.int64),
             {},
-            None if factor is None else np.zeros((0, sig.dim), dtype),
+            context=None if factor is None else np.zeros((0, sig.dim), dtype),
         )
         return empty._extend(sets, encoder, batch_size, precision, progress)
 
@@ -497,6 +498,6 @@ class Memory:
             c.source,
             c.source_obs_id,
             c.instances,
-            c.calibration,
-            c.context,
+            calibration=c.calibration,
+            context=c.context,
         )

@@ -60,7 +60,7 @@ def test_rank_pool_with_context_uses_both() -> None:
     m = make_memory(obj, inst)
     mem = Memory(
         replace(m.header, context_factor=2.0), m.vectors, m.obs_id, m.instance_id, m.crop,
-        m.source, m.source_obs_id, m.instances, ctx,
+        m.source, m.source_obs_id, m.instances, context=ctx,
     )  # fmt: skip
     import simview.memory.context as mctx
 

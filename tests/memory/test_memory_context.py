@@ -86,7 +86,7 @@ def _memory(obj: np.ndarray, ctx: np.ndarray, inst: np.ndarray) -> Memory:
         m.source,
         m.source_obs_id,
         m.instances,
-        ctx[order],
+        context=ctx[order],
     )
 
 
@@ -221,7 +221,7 @@ def test_answer_whole_photos_with_boxes(tmp_path, fake_models) -> None:
     m = make_memory(obj, inst, signature=encoding.signature_of(enc))
     mem = Memory(
         replace(m.header, context_factor=2.0), m.vectors, m.obs_id, m.instance_id, m.crop,
-        m.source, m.source_obs_id, m.instances, ctx,
+        m.source, m.source_obs_id, m.instances, context=ctx,
     )  # fmt: skip
     photos, boxes = [], []
     for k, bg in enumerate(((30, 200, 50), (30, 50, 220))):
