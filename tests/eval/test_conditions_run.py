@@ -26,8 +26,8 @@ def test_two_homes_report_conditions_and_open_set(tmp_path, monkeypatch, tiny_sc
     out = tmp_path / "report"
     res = evaluate([a, b], out, cfg).results
     qc = res["query_conditions"]
-    assert [m["key"] for m in qc["methods"]] == [
-        m["key"] for m in res["methods"] if m["status"] == "ok"
+    assert [m["method"] for m in qc["methods"]] == [
+        m["method"] for m in res["methods"] if m["status"] == "ok"
     ]
     for m in qc["methods"]:
         assert set(m["homes"]) == {"home-a", "home-b"}
