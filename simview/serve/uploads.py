@@ -41,6 +41,8 @@ from simview import validate
 from simview.errors import SimViewError
 from simview.images import open_rgb
 from simview.io import write_json
+from simview.memory.calibrate import CalibrationConfig, calibrate
+from simview.memory.files import Calibration
 from simview.memory.store import Memory
 from simview.memory.store import read_observations as read_observation_set
 from simview.observe.table import ObservationRecord, ObservationWriter
@@ -100,9 +102,33 @@ def _append(home: Home, obs_dir: Path) -> tuple[int, int]:
         if any(s.fingerprint == fp for s in memory.header.sources):
             raise Conflict("these observations are already in the memory; nothing appended")
         new = memory.append([obs_dir], home.encoder)
+        new.calibration = _recalibrate(memory, new)
         new.save(home.mem_dir)
         home.swap(new)
         return len(new) - len(memory), len(new)
+
+
+def _recalibrate(old: Memory, new: Memory) -> Calibration | None:
+    """The appended memory's "is it in this home" calibration, with the old one's settings.
+
+    A calibration is made for one vector count (docs/queries.md), so an append would leave the
+    memory uncalibrated; a calibrated home stays calibrated. An uncalibrated one stays so.
+    """
+    cal = old.calibration
+    if cal is None:
+        return None
+    st = cal.settings
+    cfg = CalibrationConfig(
+        folds=int(st.get("folds", 3)),
+        per_instance=int(st.get("per_instance", 4)),
+        seed=int(st.get("seed", 0)),
+        ridge=float(st.get("ridge", 1e-2)),
+        operating_point=cal.operating_point,
+    )
+    try:
+        return calibrate(new, cfg)
+    except SimViewError:
+        return None
 
 
 # ---------------------------------------------------------------------------- JSON crops

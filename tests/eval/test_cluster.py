@@ -68,12 +68,16 @@ def test_ray_run_equals_the_sequential_run(tmp_path, monkeypatch, tiny_scene_dir
     }  # fmt: skip
     t = json.loads((tmp_path / "ray" / "timings.json").read_text())
     computed = [s["stage"] for s in t["stages"] if not s["cached"]]
-    stage_rows = [s for s in computed if s not in ("score", "ari", "figures")]
+    # the query conditions and the open set run in the driver once every home is done (they
+    # need all homes' pools), as in the sequential run
+    driver = ("score", "ari", "figures", "queries-phone", "conditions")
+    stage_rows = [s for s in computed if s not in driver]
     # each stage task computed its stage once; the home pass computed none again
     assert len(stage_rows) == len([n for n in runner.submitted if not n.endswith(":home")])
     # the same numbers, and bit-identical memories (fine-tuned model included)
     assert _strip(seq["methods"]) == _strip(par["methods"])
     assert _strip(seq.get("ari")) == _strip(par.get("ari"))
+    assert _strip(seq.get("query_conditions")) == _strip(par.get("query_conditions"))
     vecs = sorted((tmp_path / "seq" / "work").glob("*/memory/*/vectors.npy"))
     assert len(vecs) >= 2
     for v in vecs:
