@@ -218,31 +218,7 @@ class Memory:
         factor = factors.pop() if context and len(factors) == 1 else None
         if context and factor is None and any(s.context is not None for s in sets):
             log.warning("context crops are left out: not every directory has them at one factor")
-        header = MemoryHeader(
-            encoder=sig.name,
-            encoder_spec=encoder_spec or sig.name,
-            weights=str(Path(weights).expanduser().resolve()) if weights else None,
-            weights_sha256=sig.weights_sha256,
-            preprocess=sig.preprocess,
-            dim=sig.dim,
-            dtype=dtype,
-            count=0,
-            n_instances=0,
-            sources=(),
-            precision=precision,
-            context_factor=factor,
-        )
-        empty = cls(
-            header,
-            np.zeros((0, sig.dim), dtype),
-            np.zeros(0, np.int64),
-            np.zeros(0, np.int32),
-            np.zeros(0, object),
-            np.zeros(0, np.int32),
-            np.zeros(0, np.int64),
-            {},
-            context=None if factor is None else np.zeros((0, sig.dim), dtype),
-        )
+        empty = cls._empty(sig, encoder_spec, weights, dtype, precision, factor)
         return empty._extend(sets, encoder, batch_size, precision, progress)
 
     def append(
@@ -357,30 +333,45 @@ class Memory:
                 category=s.category[keep],
                 crop=s.crop[keep],
             )
+        empty = cls._empty(signature, encoder_spec, weights, dtype, precision)
+        return empty._extend_vectors([s], vectors, precision)
+
+    @classmethod
+    def _empty(
+        cls,
+        sig: EncoderSignature,
+        encoder_spec: str | None,
+        weights: Path | str | None,
+        dtype: str,
+        precision: str,
+        context_factor: float | None = None,
+    ) -> Memory:
+        """A memory of no vectors for the encoder ``sig`` (what build and from_vectors extend)."""
         header = MemoryHeader(
-            encoder=signature.name,
-            encoder_spec=encoder_spec or signature.name,
+            encoder=sig.name,
+            encoder_spec=encoder_spec or sig.name,
             weights=str(Path(weights).expanduser().resolve()) if weights else None,
-            weights_sha256=signature.weights_sha256,
-            preprocess=signature.preprocess,
-            dim=signature.dim,
+            weights_sha256=sig.weights_sha256,
+            preprocess=sig.preprocess,
+            dim=sig.dim,
             dtype=dtype,
             count=0,
             n_instances=0,
             sources=(),
             precision=precision,
+            context_factor=context_factor,
         )
-        empty = cls(
+        return cls(
             header,
-            np.zeros((0, signature.dim), dtype),
+            np.zeros((0, sig.dim), dtype),
             np.zeros(0, np.int64),
             np.zeros(0, np.int32),
             np.zeros(0, object),
             np.zeros(0, np.int32),
             np.zeros(0, np.int64),
             {},
+            context=None if context_factor is None else np.zeros((0, sig.dim), dtype),
         )
-        return empty._extend_vectors([s], vectors, precision)
 
     def _extend_vectors(
         self,
