@@ -68,10 +68,10 @@ def test_bad_settings_and_unknown_effects_are_one_line():
         PhoneConfig().without("lens-flare")
 
 
-def test_derive_phone_queries_writes_jpegs_and_crops_with_the_same_boxes(tmp_path):
-    src = tmp_path / "q"
+def _pool(src, n):
+    """A query pool of ``n`` whole images of instance 3 with their crops (box 20,10-60,50)."""
     w = ObservationWriter(src, queries=True)
-    for k in range(2):
+    for k in range(n):
         img = _image(k)
         im = w.write_crop(f"3_{k:03d}", img, folder="images")
         c = w.write_crop(f"3_{k:03d}", img[10:50, 20:60])
@@ -94,7 +94,12 @@ def test_derive_phone_queries_writes_jpegs_and_crops_with_the_same_boxes(tmp_pat
                 image=im,
             )
         )
-    w.finish(instances={"scene": "s", "scene_dir": None, "instances": []}, summary={"queries": 2})
+    w.finish(instances={"scene": "s", "scene_dir": None, "instances": []}, summary={"queries": n})
+
+
+def test_derive_phone_queries_writes_jpegs_and_crops_with_the_same_boxes(tmp_path):
+    src = tmp_path / "q"
+    _pool(src, 2)
     out = tmp_path / "phone"
     s = derive_phone_queries(src, out, PhoneConfig(seed=4))
     assert s["camera"]["model"] == "phone" and s["queries"] == 2
@@ -114,31 +119,7 @@ def test_derive_phone_queries_writes_jpegs_and_crops_with_the_same_boxes(tmp_pat
 
 def test_a_subset_of_rows_gets_the_photos_the_whole_pool_would(tmp_path):
     src = tmp_path / "q"
-    w = ObservationWriter(src, queries=True)
-    for k in range(3):
-        img = _image(k)
-        im = w.write_crop(f"3_{k:03d}", img, folder="images")
-        c = w.write_crop(f"3_{k:03d}", img[10:50, 20:60])
-        w.add(
-            ObservationRecord(
-                instance_id=3,
-                category="chair",
-                frame_id=k,
-                point_id=-1,
-                position=(0.0, 1.0, 0.0),
-                rotation=(0.0, 0.0, 0.0, 1.0),
-                hfov=90.0,
-                width=96,
-                height=96,
-                bbox=(20, 10, 60, 50),
-                mask_area=900,
-                truncated=False,
-                crop=c,
-                visibility=1.0,
-                image=im,
-            )
-        )
-    w.finish(instances={"scene": "s", "scene_dir": None, "instances": []}, summary={})
+    _pool(src, 3)
     derive_phone_queries(src, tmp_path / "all", PhoneConfig())
     derive_phone_queries(src, tmp_path / "two", PhoneConfig(), rows=[2, 0])
     t = read_queries(tmp_path / "two")
