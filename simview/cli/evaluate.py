@@ -210,14 +210,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         cfg = paper_config(**o) if args.paper else EvalConfig().replace(**o)
     except TypeError as e:  # pragma: no cover - a programming error in the mapping above
         raise SimViewError(f"bad settings: {e}") from None
-    built = None
-    if args.map == "built":
-        from simview.eval.built import BuiltMapSettings
-        from simview.validate import in_range, non_negative
-
-        in_range(args.voxel, "--voxel", 0.002, 0.5, unit="metres")
-        non_negative(args.depth_noise, "--depth-noise")
-        built = BuiltMapSettings(voxel=args.voxel, depth_noise=args.depth_noise)
+    built = _built_map(args)
     apply_device(args)
     runner = make_runner(args)
     outcome = evaluate(
@@ -238,6 +231,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     cfg = demo_config(**_overrides(args))
+    built = _built_map(args)
     apply_device(args)
     runner = make_runner(args)
     outcome = run_demo(
@@ -249,6 +243,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         progress=_say,
         runner=runner,
+        built_map=built,
     )
     _print_outcome(outcome, t0)
     return 0
@@ -261,6 +256,38 @@ def _seeds(text: str) -> tuple[int, ...]:
         return tuple(int(s) for s in text.split(",") if s.strip())
     except ValueError:
         raise argparse.ArgumentTypeError(f"seeds must look like 0,1,2, got {text!r}") from None
+
+
+def _add_map_flags(p: argparse.ArgumentParser) -> None:
+    """``--map``, ``--voxel``, ``--depth-noise`` (evaluate and demo)."""
+    p.add_argument(
+        "--map",
+        choices=("gt", "built"),
+        default="gt",
+        help="built: also build each home's map from its own RGB-D frames and score every "
+        "method on it beside the ground-truth map (docs/mapping.md); default gt",
+    )
+    p.add_argument(
+        "--voxel", type=float, default=0.03, help="with --map built: TSDF voxel in metres (0.03)"
+    )
+    p.add_argument(
+        "--depth-noise",
+        type=float,
+        default=0.0,
+        help="with --map built: scale of the recorded depth's noise model (0 = exact; 1 = Kinect)",
+    )
+
+
+def _built_map(args: argparse.Namespace) -> Any:
+    """The ``BuiltMapSettings`` of ``--map built`` (validated), or None for ``--map gt``."""
+    if args.map != "built":
+        return None
+    from simview.eval.built import BuiltMapSettings
+    from simview.validate import in_range, non_negative
+
+    in_range(args.voxel, "--voxel", 0.002, 0.5, unit="metres")
+    non_negative(args.depth_noise, "--depth-noise")
+    return BuiltMapSettings(voxel=args.voxel, depth_noise=args.depth_noise)
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -308,22 +335,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="the paper's settings: full exploration, 100 epochs, one fine-tune per trial, "
         "ARI of presets a-d (hours on a CPU)",
     )
-    p.add_argument(
-        "--map",
-        choices=("gt", "built"),
-        default="gt",
-        help="built: also build each home's map from its own RGB-D frames and score every "
-        "method on it beside the ground-truth map (docs/mapping.md); default gt",
-    )
-    p.add_argument(
-        "--voxel", type=float, default=0.03, help="with --map built: TSDF voxel in metres (0.03)"
-    )
-    p.add_argument(
-        "--depth-noise",
-        type=float,
-        default=0.0,
-        help="with --map built: scale of the recorded depth's noise model (0 = exact; 1 = Kinect)",
-    )
+    _add_map_flags(p)
     _add_settings(p)
     add_ray_flags(p)
     p.set_defaults(func=_cmd_evaluate)
@@ -356,6 +368,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     d.add_argument(
         "--overwrite", action="store_true", help="use a non-empty directory that is not a demo's"
     )
+    _add_map_flags(d)
     _add_settings(d)
     add_ray_flags(d)
     d.set_defaults(func=_cmd_demo)

@@ -19,7 +19,7 @@ import json
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from simview import __version__
 from simview.errors import SimViewError
@@ -32,6 +32,9 @@ from simview.scene.assets.library import default_furniture
 from simview.scene.generate import generate_home
 from simview.scene.hm3d_io import write_scene
 from simview.scene.home_config import HomeConfig
+
+if TYPE_CHECKING:
+    from simview.eval.built import BuiltMapSettings
 
 __all__ = ["DEMO_MARKER", "DEMO_SEEDS", "generate_homes", "run_demo"]
 
@@ -103,6 +106,7 @@ def run_demo(
     overwrite: bool = False,
     progress: Progress | None = None,
     runner: HomeRunner | None = None,
+    built_map: BuiltMapSettings | None = None,
 ) -> EvalOutcome:
     """Generate the default homes and evaluate them; write the report into ``out_dir``.
 
@@ -118,6 +122,7 @@ def run_demo(
         overwrite: allow a non-empty directory that is not a demo's.
         progress: called with one line per stage.
         runner: how the homes are evaluated (default: here, one after the other).
+        built_map: also build each home's map from its frames and score it (``--map built``).
 
     Raises:
         SimViewError: a directory in the way, or a stage's own error.
@@ -156,6 +161,7 @@ def run_demo(
         progress=progress,
         timings=timings,
         runner=runner,
+        built_map=built_map,
         extra_settings={
             "demo_seeds": list(seeds),
             "demo_furniture": furniture,

@@ -159,3 +159,33 @@ def test_scale_flags_bad_value_is_one_line_and_nothing_started(tmp_path: Path, c
     word = {"ray": "--ray", "nproc": "--nproc", "cuda": "cuda"}
     assert any(w in lines[0] for k, w in word.items() if k in case), lines[0]
     assert set(tmp_path.rglob("*")) == before
+
+
+#: ``--map built`` settings out of range, for evaluate and the demo: refused before anything runs.
+MAP_CASES: dict[str, list[str]] = {
+    "demo --voxel 0": ["demo", "--out", "{out}", "--map", "built", "--voxel", "0"],
+    "demo --depth-noise -1": ["demo", "--out", "{out}", "--map", "built", "--depth-noise", "-1"],
+    "evaluate --voxel 2": [
+        "evaluate", "--homes", "{bad}", "--out", "{out}", "--map", "built", "--voxel", "2",
+    ],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(MAP_CASES))
+def test_built_map_bad_setting_is_one_line_and_nothing_written(tmp_path: Path, case: str) -> None:
+    bad = _garbage(tmp_path / "garbage.bin")
+    argv = [a.format(bad=bad, out=tmp_path / "out") for a in MAP_CASES[case]]
+    before = set(tmp_path.rglob("*"))
+    out = subprocess.run(
+        [sys.executable, "-m", "simview", *argv],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "SIMVIEW_MALLOC_TUNING": "0"},
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+    )
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
+    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr[-2000:]
+    assert ("--voxel" in lines[0]) or ("--depth-noise" in lines[0]), lines[0]
+    assert set(tmp_path.rglob("*")) == before
