@@ -19,6 +19,10 @@ query pools, memories, query features and fine-tuned checkpoints) and, per home:
    goal's identical set), on queries whose goal is in an identical set (``twins``) and on the
    others (``others``).
 
+With ``--surroundings`` it also embeds every context crop (memory rows and pool queries) with
+the object's square blacked out (:func:`simview.observe.context.surroundings`) and scores those
+as the context features (rows "+ surroundings", calibrated the same way).
+
 Every step's arrays are cached under ``--work``; results go to ``--work/results.json``.
 Run it under the heavy lock::
 
@@ -46,7 +50,7 @@ from simview.images import open_rgb
 from simview.memory import encoding
 from simview.memory.context import calibrate, rank_with_context
 from simview.memory.store import Memory
-from simview.observe.context import context_crop
+from simview.observe.context import context_crop, surroundings
 from simview.observe.explore import ExploreConfig, explore
 from simview.observe.table import read_observations, read_queries, write_table
 from simview.scene.hm3d_io import load_scene
@@ -91,6 +95,37 @@ def context_paths(mem: Memory, ctx_obs: Path) -> list[str]:
     t = read_observations(ctx_obs, columns=("obs_id", "context"))
     by_obs = dict(zip(t.values("obs_id"), (str(p) for p in t.files("context")), strict=True))
     return [by_obs[int(o)] for o in mem.source_obs_id]
+
+
+def embed_chunked(enc, n: int, image, chunk: int = 512) -> np.ndarray:  # noqa: ANN001
+    """Embed ``image(i)`` for i < n, ``chunk`` images decoded at a time."""
+    parts = [
+        encoding.embed(enc, [image(i) for i in range(a, min(a + chunk, n))])
+        for a in range(0, n, chunk)
+    ]
+    return np.concatenate(parts) if parts else np.zeros((0, int(enc.dim)), np.float32)
+
+
+def memory_surroundings(enc, mem: Memory, ctx_obs: Path, factor: float) -> np.ndarray:  # noqa: ANN001
+    """Features of every memory row's context crop with the object's square blacked out."""
+    t = read_observations(ctx_obs, columns=("obs_id", "context", "x0", "y0", "x1", "y1"))
+    box = np.stack([t.array(c, np.int64) for c in ("x0", "y0", "x1", "y1")], axis=1)
+    by_obs = {int(o): k for k, o in enumerate(t.values("obs_id"))}
+    files = t.files("context")
+    rows = [by_obs[int(o)] for o in mem.source_obs_id]
+
+    def image(i: int) -> np.ndarray:
+        r = rows[i]
+        return surroundings(open_rgb(files[r]), tuple(box[r].tolist()), factor)
+
+    return embed_chunked(enc, len(rows), image)
+
+
+def pool_surroundings(query_dir: Path, ctx: list[np.ndarray], factor: float) -> list[np.ndarray]:
+    """The pool's context crops (pool order) with each object's square blacked out."""
+    t = read_queries(query_dir, columns=("x0", "y0", "x1", "y1"))
+    box = np.stack([t.array(c, np.int64) for c in ("x0", "y0", "x1", "y1")], axis=1)
+    return [surroundings(c, tuple(b.tolist()), factor) for c, b in zip(ctx, box, strict=True)]
 
 
 def pool_contexts(query_dir: Path, factor: float) -> tuple[list[np.ndarray], np.ndarray]:
@@ -176,7 +211,9 @@ def score(
     return {k: round(float(np.mean(v)), 4) for k, v in out.items()} | {"weight": weight}
 
 
-def run_home(base: Path, work: Path, home: str, factor: float, finetune: bool) -> dict:
+def run_home(
+    base: Path, work: Path, home: str, factor: float, finetune: bool, surround: bool = False
+) -> dict:
     from simview.train.config import FinetuneConfig
     from simview.train.fit import finetune as run_finetune
 
@@ -217,6 +254,18 @@ def run_home(base: Path, work: Path, home: str, factor: float, finetune: bool) -
             w / f"qctx-{mem_dir.name}.npy", lambda enc=enc: encoding.embed(enc, qctx_images())
         )
         models[kind] = (with_context(mem, ctx, factor), qf, qc)
+        if surround:
+            sc = _cached(
+                w / f"sur-{mem_dir.name}.npy",
+                lambda enc=enc, mem=mem: memory_surroundings(enc, mem, ctx_obs, factor),
+            )
+            qs = _cached(
+                w / f"qsur-{mem_dir.name}.npy",
+                lambda enc=enc: encoding.embed(
+                    enc, pool_surroundings(hw / "queries", qctx_images(), factor)
+                ),
+            )
+            models[f"{kind}-surroundings"] = (with_context(mem, sc, factor), qf, qs)
     if finetune:
         sim = [d for d in (hw / "finetune").iterdir() if (d / "simview.pt").is_file()][0]
         fc = json.loads((sim / "summary.json").read_text()).get("config")
@@ -373,6 +422,8 @@ ROWS = (
     ("pretrained", "object + context", "effnet-lite0 (pretrained) + context"),
     ("simview", "object only", "SimView (preset b)"),
     ("simview", "object + context", "SimView + context"),
+    ("pretrained-surroundings", "object + context", "effnet-lite0 (pretrained) + surroundings"),
+    ("simview-surroundings", "object + context", "SimView + surroundings"),
     ("simview-context-ft", "object only", "SimView fine-tuned with context, object only"),
     ("simview-context-ft", "object + context", "SimView fine-tuned with context + context"),
 )
@@ -410,6 +461,9 @@ def main() -> None:
     ap.add_argument("--homes", nargs="+", default=["home-0", "home-1", "home-2"])
     ap.add_argument("--factor", type=float, default=2.0)
     ap.add_argument("--no-finetune", action="store_true", help="skip the context fine-tuning")
+    ap.add_argument(
+        "--surroundings", action="store_true", help="also the context with the object blacked out"
+    )
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
     ap.add_argument("--quick-queries", type=int, default=5)
@@ -434,7 +488,12 @@ def main() -> None:
     allres = json.loads(out.read_text()) if out.is_file() else {}
     for h in args.homes:
         allres[f"{h}@{args.factor:g}"] = run_home(
-            args.base, args.work / f"f{args.factor:g}", h, args.factor, not args.no_finetune
+            args.base,
+            args.work / f"f{args.factor:g}",
+            h,
+            args.factor,
+            not args.no_finetune,
+            args.surroundings,
         )
         out.write_text(json.dumps(allres, indent=1) + "\n")
         log.info("%s done", h)

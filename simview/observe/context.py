@@ -15,6 +15,10 @@ so it always contains the square crop box; it may extend past the frame on any s
 
 :data:`DEFAULT_FACTOR` (2.0: the context box's side is twice the object's longer side) is the
 factor ``simview explore --context`` uses; it was picked on the demo homes (docs/context.md).
+
+:func:`surroundings` blacks out the square crop's box inside a context crop, so what is left is
+only what surrounds the object (an experiment of docs/context.md: the object is what twins
+share, so it is left out).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ __all__ = [
     "MAX_SIDE",
     "context_box",
     "context_crop",
+    "surroundings",
 ]
 
 #: Default growth of the square crop's side for the context crop.
@@ -78,4 +83,34 @@ def context_crop(
     if max_side is not None and out.shape[0] > max_side:
         im = Image.fromarray(out).resize((max_side, max_side), Image.Resampling.BOX)
         out = np.asarray(im, dtype=np.uint8)
+    return out
+
+
+def surroundings(ctx: np.ndarray, bbox: Box, factor: float = DEFAULT_FACTOR) -> np.ndarray:
+    """A context crop with the object's square crop box blacked out: the surroundings only.
+
+    Args:
+        ctx: (S', S', 3) uint8 context crop of ``bbox`` at ``factor``, as
+            :func:`context_crop` cut it (shrunk or not).
+        bbox: the tight box the context crop was cut around (frame pixels).
+        factor: the factor it was cut with.
+
+    Returns:
+        A copy of ``ctx`` with the square crop box (scaled to the crop's side, rounded
+        outwards) set to black.
+
+    Raises:
+        ValueError: ``ctx`` is not a square RGB crop.
+    """
+    if ctx.ndim != 3 or ctx.shape[0] != ctx.shape[1] or ctx.shape[2] != 3:
+        raise ValueError(f"a context crop is a square RGB image, got shape {ctx.shape}")
+    cx0, cy0, cx1, _ = context_box(bbox, factor)
+    sx0, sy0, sx1, sy1 = square_box(bbox)
+    k = ctx.shape[0] / (cx1 - cx0)
+    a0 = max(0, int(np.floor((sx0 - cx0) * k)))
+    b0 = max(0, int(np.floor((sy0 - cy0) * k)))
+    a1 = min(ctx.shape[1], int(np.ceil((sx1 - cx0) * k)))
+    b1 = min(ctx.shape[0], int(np.ceil((sy1 - cy0) * k)))
+    out = ctx.copy()
+    out[b0:b1, a0:a1] = 0
     return out

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from simview.observe.context import context_box, context_crop
+from simview.observe.context import context_box, context_crop, surroundings
 from simview.observe.crops import square_box
 
 
@@ -69,6 +69,41 @@ def test_large_context_is_shrunk_to_max_side() -> None:
     out = context_crop(rgb, (100, 100, 300, 300), 2.0, max_side=128)
     assert out.shape == (128, 128, 3) and out.dtype == np.uint8
     assert np.all(out[40:88, 40:88] == 7)  # the centre is the frame
+
+
+@pytest.mark.parametrize("max_side", [None, 64])
+def test_surroundings_blacks_out_only_the_object_square(max_side) -> None:
+    rng = np.random.default_rng(0)
+    frame = rng.integers(1, 256, (240, 320, 3), dtype=np.uint8)  # no black pixel in the frame
+    box = (100, 80, 160, 120)  # square box: (100, 70, 160, 130), side 60; context side 120
+    ctx = context_crop(frame, box, 2.0, max_side)
+    out = surroundings(ctx, box, 2.0)
+    assert out.shape == ctx.shape and ctx.min() > 0  # the context box lies inside the frame
+    black = (out == 0).all(axis=2)
+    k = ctx.shape[0] / 120
+    # the object's square: from 30 to 90 in the context box, scaled
+    a0, a1 = int(np.floor(30 * k)), int(np.ceil(90 * k))
+    assert black[a0:a1, a0:a1].all()
+    assert black.sum() == (a1 - a0) ** 2  # nothing else
+    keep = ~black
+    assert (out[keep] == ctx[keep]).all()
+    if max_side is None:
+        assert (out[:30] == frame[70 - 30 : 70, 100 - 30 : 160 + 30]).all()
+
+
+def test_surroundings_of_a_box_at_the_border_keeps_the_black_padding() -> None:
+    frame = np.full((100, 100, 3), 200, np.uint8)
+    box = (0, 0, 20, 20)
+    out = surroundings(context_crop(frame, box, 3.0), box, 3.0)
+    assert out.shape == (60, 60, 3)
+    assert (out[:20] == 0).all() and (out[:, :20] == 0).all()  # outside the frame
+    assert (out[20:40, 20:40] == 0).all()  # the object
+    assert (out[40:, 40:] == 200).all()  # what surrounds it
+
+
+def test_surroundings_refuses_a_non_square_crop() -> None:
+    with pytest.raises(ValueError, match="square RGB"):
+        surroundings(np.zeros((10, 12, 3), np.uint8), (0, 0, 5, 5), 2.0)
 
 
 def test_explore_with_context_keeps_the_crops_and_cuts_context_from_the_frame(room, tmp_path):
