@@ -146,7 +146,7 @@ def with_context(mem: Memory, ctx: np.ndarray, factor: float) -> Memory:
         mem.source,
         mem.source_obs_id,
         mem.instances,
-        ctx.astype(mem.header.dtype),
+        context=ctx.astype(mem.header.dtype),
     )
 
 
@@ -301,7 +301,7 @@ def run_home(
             mem0.source,
             mem0.source_obs_id,
             mem0.instances,
-            ctx.astype(mem0.header.dtype),
+            context=ctx.astype(mem0.header.dtype),
         )
         models["simview-context-ft"] = (m, qf, qc)
     res: dict[str, object] = {
