@@ -9,7 +9,8 @@ query pools, memories, query features and fine-tuned checkpoints) and, per home:
 2. embeds the context crops of every memory row and of every pool query (the query's context
    crop is cut from its whole goal image around its known box), with the pretrained encoder and
    with the demo's SimView checkpoint;
-3. fine-tunes SimView again on the same train half with context crops as extra training crops
+3. fine-tunes SimView again on what the demo's checkpoint was trained on (the exploration, or
+   its train half in the ARI layout) with context crops as extra training crops
    (``FinetuneConfig(context=True)``, otherwise the demo's settings, at the demo's training
    cost: half the observations per instance, each with its context crop, so as many crops and
    steps as the demo's run) and embeds objects and contexts with it;
@@ -268,10 +269,14 @@ def run_home(
             models[f"{kind}-surroundings"] = (with_context(mem, sc, factor), qf, qs)
     if finetune:
         sim = [d for d in (hw / "finetune").iterdir() if (d / "simview.pt").is_file()][0]
-        fc = json.loads((sim / "summary.json").read_text()).get("config")
+        summary = json.loads((sim / "summary.json").read_text())
+        fc = summary.get("config")
         base_cfg = FinetuneConfig.from_dict(fc) if fc else None
-        split = next(d for d in hw.iterdir() if d.name.startswith("split-") and d.is_dir())
-        train = train_half_with_context(split, ctx_obs, w / "train-context")
+        trained_on = Path(summary["obs_dir"])
+        if trained_on.name.startswith("split-"):  # a checkpoint of the train half (ARI layout)
+            train = train_half_with_context(trained_on, ctx_obs, w / "train-context")
+        else:  # the demo's SimView: every observation of the exploration
+            train = ctx_obs
         run = w / "finetune-context"
         if not (run / "simview.pt").is_file():
             assert base_cfg is not None
