@@ -72,6 +72,25 @@ def _garbage(path: Path) -> Path:
     return path
 
 
+def _refused(tmp_path: Path, argv: list[str], env: dict[str, str] | None = None) -> str:
+    """Run ``simview ARGV``; assert exit 2, one stderr line, nothing new under tmp_path."""
+    before = set(tmp_path.rglob("*"))
+    out = subprocess.run(
+        [sys.executable, "-m", "simview", *argv],
+        capture_output=True,
+        text=True,
+        env=env or {**os.environ, "SIMVIEW_MALLOC_TUNING": "0"},
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+    )
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
+    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr[-2000:]
+    # nothing half-written: a failed command leaves no new files behind (hidden temps included)
+    assert set(tmp_path.rglob("*")) == before
+    return lines[0]
+
+
 @pytest.mark.parametrize("kind", ["missing", "garbage"])
 @pytest.mark.parametrize("command", sorted(CASES))
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, command: str, kind: str) -> None:
@@ -81,21 +100,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, command: str, kind: st
     env = {**os.environ, "SIMVIEW_MALLOC_TUNING": "0"}
     if command == "weights list":
         env["SIMVIEW_WEIGHTS"] = str(_garbage(tmp_path / "weights-file"))
-    before = set(tmp_path.rglob("*"))
-    out = subprocess.run(
-        [sys.executable, "-m", "simview", *argv],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-        stdin=subprocess.DEVNULL,
-    )
-    lines = out.stderr.strip().splitlines()
-    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
-    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr[-2000:]
-    assert "error" in lines[0]
-    # nothing half-written: a failed command leaves no new files behind (hidden temps included)
-    assert set(tmp_path.rglob("*")) == before
+    assert "error" in _refused(tmp_path, argv, env)
 
 
 def _closed_port() -> int:
@@ -144,21 +149,9 @@ def test_scale_flags_bad_value_is_one_line_and_nothing_started(tmp_path: Path, c
     tmpl = SCALE_CASES.get(case) or CUDA_CASES[case]
     bad = _garbage(tmp_path / "garbage.bin")
     argv = [a.format(bad=bad, out=tmp_path / "out", port=_closed_port()) for a in tmpl]
-    before = set(tmp_path.rglob("*"))
-    out = subprocess.run(
-        [sys.executable, "-m", "simview", *argv],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "SIMVIEW_MALLOC_TUNING": "0"},
-        timeout=120,
-        stdin=subprocess.DEVNULL,
-    )
-    lines = out.stderr.strip().splitlines()
-    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
-    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr[-2000:]
+    line = _refused(tmp_path, argv)
     word = {"ray": "--ray", "nproc": "--nproc", "cuda": "cuda"}
-    assert any(w in lines[0] for k, w in word.items() if k in case), lines[0]
-    assert set(tmp_path.rglob("*")) == before
+    assert any(w in line for k, w in word.items() if k in case), line
 
 
 #: ``--map built`` settings out of range, for evaluate and the demo: refused before anything runs.
@@ -175,17 +168,5 @@ MAP_CASES: dict[str, list[str]] = {
 def test_built_map_bad_setting_is_one_line_and_nothing_written(tmp_path: Path, case: str) -> None:
     bad = _garbage(tmp_path / "garbage.bin")
     argv = [a.format(bad=bad, out=tmp_path / "out") for a in MAP_CASES[case]]
-    before = set(tmp_path.rglob("*"))
-    out = subprocess.run(
-        [sys.executable, "-m", "simview", *argv],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "SIMVIEW_MALLOC_TUNING": "0"},
-        timeout=120,
-        stdin=subprocess.DEVNULL,
-    )
-    lines = out.stderr.strip().splitlines()
-    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
-    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr[-2000:]
-    assert ("--voxel" in lines[0]) or ("--depth-noise" in lines[0]), lines[0]
-    assert set(tmp_path.rglob("*")) == before
+    line = _refused(tmp_path, argv)
+    assert ("--voxel" in line) or ("--depth-noise" in line), line
