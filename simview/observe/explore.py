@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import logging
 import math
-import multiprocessing as mp
 import os
 import time
 from collections import Counter
@@ -31,6 +30,7 @@ from simview.observe.context import context_box, context_crop
 from simview.observe.crops import CropConfig, crop_square, detect
 from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_floors
 from simview.observe.table import ObservationRecord, ObservationWriter, instances_json, write_png
+from simview.observe.workers import ordered_map
 from simview.render.camera import Camera, Pose
 from simview.render.lighting import LIGHTING_MODES, PhotoVariation
 from simview.render.raycast import Renderer
@@ -292,10 +292,15 @@ def _run_frames(
         finally:
             _W.clear()
         return
-    ctx = mp.get_context("fork")
     chunk = max(1, min(8, len(tasks) // (cfg.workers * 8)))
-    with ctx.Pool(cfg.workers, initializer=_init_worker, initargs=(scene, cfg, out_dir)) as pool:
-        yield from pool.imap(_do_frame, tasks, chunksize=chunk)
+    yield from ordered_map(
+        _do_frame,
+        tasks,
+        workers=cfg.workers,
+        initializer=_init_worker,
+        initargs=(scene, cfg, out_dir),
+        chunksize=chunk,
+    )
 
 
 # ---- driver ----------------------------------------------------------------------------------

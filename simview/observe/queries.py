@@ -28,7 +28,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import multiprocessing as mp
 import os
 import time
 from dataclasses import asdict, dataclass, field
@@ -54,6 +53,7 @@ from simview.observe.table import (
     read_observations,
     write_png,
 )
+from simview.observe.workers import ordered_map
 from simview.render.camera import Camera, Pose
 from simview.render.lighting import LIGHTING_MODES, PhotoVariation
 from simview.render.raycast import Renderer
@@ -446,15 +446,15 @@ def make_queries(
                 finally:
                     _W.clear()
             else:
-                ctx = mp.get_context("fork")
-                with ctx.Pool(
-                    cfg.workers,
+                for iid, views, att, rej in ordered_map(
+                    _do_instance,
+                    ids,
+                    workers=cfg.workers,
                     initializer=_init_worker,
                     initargs=(scene, floors, points, cfg, out),
-                ) as pool:
-                    for iid, views, att, rej in pool.imap(_do_instance, ids):
-                        results[iid] = (views, att, rej)
-                        bar.update(1)
+                ):
+                    results[iid] = (views, att, rej)
+                    bar.update(1)
         finally:
             bar.close()
         shortfall = []

@@ -23,7 +23,6 @@ v1), Gaussian, scaled by ``noise``; plus ``dropout`` of the readings lost at ran
 from __future__ import annotations
 
 import logging
-import multiprocessing as mp
 import os
 import time
 from collections.abc import Iterator, Sequence
@@ -44,6 +43,7 @@ from simview.observe.explore import (
     select_points,
 )
 from simview.observe.freespace import FreeSpace, compute_floors
+from simview.observe.workers import ordered_map
 from simview.render.camera import Camera
 from simview.render.raycast import Renderer
 from simview.scene.types import Scene
@@ -138,10 +138,14 @@ def _run(
             _W.clear()
         return
     chunk = max(1, min(8, len(tasks) // (cfg.workers * 8)))
-    with mp.get_context("fork").Pool(
-        cfg.workers, initializer=_init, initargs=(scene, cfg, noise, out)
-    ) as pool:
-        yield from pool.imap(_frame, tasks, chunksize=chunk)
+    yield from ordered_map(
+        _frame,
+        tasks,
+        workers=cfg.workers,
+        initializer=_init,
+        initargs=(scene, cfg, noise, out),
+        chunksize=chunk,
+    )
 
 
 def record_frames(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -66,3 +67,14 @@ def test_depth_noise_is_seeded_and_grows_with_depth() -> None:
     drop = DepthNoise(scale=0.0, dropout=0.5).apply(z, (1, 1))
     assert 0.45 < np.mean(~np.isfinite(drop)) < 0.55
     assert np.all(depth_mm(np.array([[np.inf, 70.0, 1.2344]])) == [[0, 0, 1234]])
+
+
+def test_the_same_frames_whatever_the_workers(tmp_path: Path) -> None:
+    scene = room([((0.0, 0.3, 0.0), (0.5, 0.6, 0.5), (200, 0, 0))])
+    noise = DepthNoise(scale=1.0, dropout=0.01)
+    record_frames(scene, tmp_path / "one", CFG, noise=noise)
+    record_frames(scene, tmp_path / "two", dataclasses.replace(CFG, workers=2), noise=noise)
+    files = sorted(p.relative_to(tmp_path / "one") for p in (tmp_path / "one").rglob("*.png"))
+    assert len(files) >= 2 * 8  # rgb + depth, several frames: the pool ran (2 x workers tasks)
+    for f in files:
+        assert (tmp_path / "one" / f).read_bytes() == (tmp_path / "two" / f).read_bytes(), f

@@ -1,0 +1,61 @@
+"""The renderers' worker pools: no fork of the caller, a dead worker is an error.
+
+That pooled workers give the same tables as in-process rendering is tested beside each renderer
+(test_explore, test_queries, test_record).
+"""
+
+import os
+import threading
+
+import pytest
+
+from simview.errors import SimViewError
+from simview.observe.workers import ordered_map, start_method
+
+#: Held by a thread of the parent in the tests below; a forked child inherits it held.
+_LOCK = threading.Lock()
+
+
+def _double_under_lock(x: int) -> int:
+    if not _LOCK.acquire(timeout=2):
+        raise RuntimeError("the lock stayed held: this worker was forked from a threaded process")
+    _LOCK.release()
+    return 2 * x
+
+
+def _no_setup() -> None:
+    pass
+
+
+def test_workers_never_fork_the_caller():
+    assert start_method() in ("forkserver", "spawn")
+
+
+def test_workers_do_not_inherit_a_lock_another_thread_holds():
+    """What hung a Ray worker's query pool: fork while another thread holds a lock."""
+    held, release = threading.Event(), threading.Event()
+
+    def hold() -> None:
+        with _LOCK:
+            held.set()
+            release.wait()
+
+    t = threading.Thread(target=hold)
+    t.start()
+    held.wait()
+    try:
+        run = dict(workers=2, initializer=_no_setup, initargs=())
+        assert list(ordered_map(_double_under_lock, range(6), **run)) == [0, 2, 4, 6, 8, 10]
+        # the hazard itself: forked here, the workers find the lock held
+        with pytest.raises(RuntimeError, match="stayed held"):
+            list(ordered_map(_double_under_lock, range(2), method="fork", **run))
+    finally:
+        release.set()
+        t.join()
+
+
+@pytest.mark.parametrize("method", ["fork", "forkserver"])
+def test_a_dead_worker_is_one_error_not_a_hang(method):
+    with pytest.raises(SimViewError, match="worker process died.*--workers 1"):
+        list(ordered_map(os._exit, [3, 3], workers=2, initializer=_no_setup, initargs=(),
+                         method=method))  # fmt: skip
