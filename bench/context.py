@@ -24,6 +24,12 @@ With ``--surroundings`` it also embeds every context crop (memory rows and pool 
 the object's square blacked out (:func:`simview.observe.context.surroundings`) and scores those
 as the context features (rows "+ surroundings", calibrated the same way).
 
+With ``--verify context`` (and/or ``surroundings``) it also answers every pool query with
+selective verification that matches context crops (or surroundings) instead of object crops
+(:func:`simview.memory.verification.prepare_verification` with ``images=``, calibrated on the
+memory's own held-out views, LightGlue at 256 px), for the demo's SimView and, when run, the
+context fine-tune (rows "verify on context").
+
 Every step's arrays are cached under ``--work``; results go to ``--work/results.json``.
 Run it under the heavy lock::
 
@@ -185,6 +191,19 @@ def score(
 ) -> dict[str, object]:
     """Mean over trials of mAP / top-1 / same-category / twin shares, twins and others."""
     r = rank_with_context(mem, q_obj, q_ctx, weight, ranked=len(mem.segment_ids))
+    return score_ids(r.ids, pool_ids, cats, twins, trials, per_trial, seed) | {"weight": weight}
+
+
+def score_ids(
+    ranked: np.ndarray,
+    pool_ids: np.ndarray,
+    cats: dict[int, str],
+    twins: dict[int, int],
+    trials: int,
+    per_trial: int,
+    seed: int,
+) -> dict[str, float]:
+    """:func:`score` of given rankings ((Q, instances) ids, best first, one row a pool query)."""
     out: dict[str, list[float]] = {}
     for t in range(trials):
         rows = sample_queries(pool_ids, per_trial, seed + t)
@@ -192,8 +211,8 @@ def score(
         for part, sel in (("all", rows), ("twins", rows[in_set]), ("others", rows[~in_set])):
             if not len(sel):
                 continue
-            s = score_rankings(pool_ids[sel], r.ids[sel], cats)
-            top = r.ids[sel, 0]
+            s = score_rankings(pool_ids[sel], ranked[sel], cats)
+            top = ranked[sel, 0]
             twin = np.mean(
                 [
                     int(g) in twins and twins.get(int(a)) == twins[int(g)] and a != g
@@ -209,11 +228,89 @@ def score(
                 ("queries", float(len(sel))),
             ):
                 out.setdefault(f"{part}.{k}", []).append(float(v))
-    return {k: round(float(np.mean(v)), 4) for k, v in out.items()} | {"weight": weight}
+    return {k: round(float(np.mean(v)), 4) for k, v in out.items()}
+
+
+def verify_on_context(
+    mem: Memory,
+    q_obj: np.ndarray,
+    q_ctx: np.ndarray,
+    q_images: list[np.ndarray],
+    ctx_obs: Path,
+    kind: str,
+    out: Path,
+) -> tuple[np.ndarray, dict[str, object]]:
+    """Selective verification matching context crops, calibrated on the memory's own views.
+
+    Every pool query is answered (global ranking, verified when its calibrated confidence is
+    low); returns the rankings ((Q, instances) ids) and the calibration and cost. The
+    verification's answers are cached in ``out`` (``verify-<kind>.npz``).
+    """
+    from simview.memory.retrieve import retrieve
+    from simview.memory.verification import (
+        PrepareConfig,
+        prepare_verification,
+        verification_images,
+    )
+
+    cfg = PrepareConfig(images=kind, matching="lightglue", size=256)
+    full = rank_with_context(mem, q_obj, q_ctx, 0.0, ranked=len(mem.segment_ids)).ids
+    out.mkdir(parents=True, exist_ok=True)
+    cache = out / f"verify-{kind}.npz"
+    info_path = out / f"verify-{kind}.json"
+    if cache.is_file() and info_path.is_file():
+        return np.load(cache)["ids"], json.loads(info_path.read_text())
+    t0 = time.perf_counter()
+    prep = prepare_verification(mem, cfg, images=verification_images(mem, kind, ctx_obs))
+    prep_s = time.perf_counter() - t0
+    from simview.verify.keypoints import KeypointMatcher
+    from simview.verify.selective import SelectiveVerifier
+
+    ver = SelectiveVerifier(
+        mem, prep.calibration, prep.views, KeypointMatcher(cfg.keypoint_config())
+    )
+    rk = retrieve(mem, q_obj.astype(np.float32), top_k=1, n_instances=max(cfg.top_n, 5))
+    ids = full.copy()
+    secs: list[float] = []
+    changed = 0
+    for j, (img, q) in enumerate(zip(q_images, q_obj.astype(np.float32), strict=True)):
+        a = ver.answer(img, q, rk[j])
+        if not a.verified:
+            continue
+        secs.append(a.seconds)
+        head = [int(r.instance_id) for r in a.ranking.instances[: cfg.top_n]]
+        rest = [int(i) for i in full[j] if int(i) not in head]
+        ids[j] = np.asarray(head + rest, np.int64)
+        changed += head[0] != int(full[j, 0])
+    cal = prep.calibration
+    info: dict[str, object] = {
+        "images": kind,
+        "threshold": cal.threshold,
+        "probes": cal.probes,
+        "probe_top1_global": round(cal.accuracy_global, 4),
+        "probe_top1_selective": round(cal.accuracy_selective, 4),
+        "probe_share_verified": round(cal.share_verified, 4),
+        "combine": list(cal.combine.weights),
+        "prepare_s": round(prep_s, 1),
+        "pool_share_verified": round(len(secs) / max(1, len(q_images)), 4),
+        "pool_top1_changed": changed,
+        "verified_query_ms_median": round(1000 * float(np.median(secs)), 1) if secs else None,
+        "verified_query_ms_p90": round(1000 * float(np.percentile(secs, 90)), 1) if secs else None,
+    }
+    np.savez(cache, ids=ids)
+    info_path.write_text(json.dumps(info, indent=1) + "\n")
+    log.info("verification on %s: %s", kind, info)
+    return ids, info
 
 
 def run_home(
-    base: Path, work: Path, home: str, factor: float, finetune: bool, surround: bool = False
+    base: Path,
+    work: Path,
+    home: str,
+    factor: float,
+    finetune: bool,
+    surround: bool = False,
+    verify: tuple[str, ...] = (),
 ) -> dict:
     from simview.train.config import FinetuneConfig
     from simview.train.fit import finetune as run_finetune
@@ -344,6 +441,14 @@ def run_home(
             ),
         }
         res[kind] = {"calibration": cal.to_json(), **rows}
+        for vk in verify if kind in ("simview", "simview-context-ft") else ():
+            imgs = qctx_images() if vk == "context" else pool_surroundings(
+                hw / "queries", qctx_images(), factor
+            )  # fmt: skip
+            ids, info = verify_on_context(mem, qf, qc, imgs, ctx_obs, vk, w / kind)
+            res[kind][f"verify on {vk}"] = score_ids(
+                ids, pool_ids, cats, twins, cfg.trials, cfg.queries.per_trial, cfg.queries.seed
+            ) | {"weight": 0.0, "verification": info}
     (w / "result.json").write_text(json.dumps(res, indent=1) + "\n")
     return res
 
@@ -431,6 +536,9 @@ ROWS = (
     ("simview-surroundings", "object + context", "SimView + surroundings"),
     ("simview-context-ft", "object only", "SimView fine-tuned with context, object only"),
     ("simview-context-ft", "object + context", "SimView fine-tuned with context + context"),
+    ("simview", "verify on context", "SimView + verification on context crops"),
+    ("simview", "verify on surroundings", "SimView + verification on surroundings"),
+    ("simview-context-ft", "verify on context", "SimView fine-tuned with context + verification"),
 )
 
 
@@ -443,7 +551,7 @@ def markdown(allres: dict) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for kind, row, label in ROWS:
-        got = [allres[h][kind][row] for h in homes if kind in allres[h]]
+        got = [allres[h][kind][row] for h in homes if row in allres[h].get(kind, {})]
         if not got:
             continue
         ws = "/".join(f"{g['weight']:g}" for g in got)
@@ -468,6 +576,13 @@ def main() -> None:
     ap.add_argument("--no-finetune", action="store_true", help="skip the context fine-tuning")
     ap.add_argument(
         "--surroundings", action="store_true", help="also the context with the object blacked out"
+    )
+    ap.add_argument(
+        "--verify",
+        nargs="+",
+        default=[],
+        choices=["context", "surroundings"],
+        help="also selective verification matching these images (SimView's memories)",
     )
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
@@ -499,6 +614,7 @@ def main() -> None:
             args.factor,
             not args.no_finetune,
             args.surroundings,
+            tuple(args.verify),
         )
         out.write_text(json.dumps(allres, indent=1) + "\n")
         log.info("%s done", h)

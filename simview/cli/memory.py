@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -47,6 +48,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         action="store_true",
         help="also choose verification views, cache their keypoints and fit selective "
         "verification on held-out memory views (needs the verify extra; about a minute)",
+    )
+    p.add_argument(
+        "--verify-on",
+        choices=("object", "context", "surroundings"),
+        default="object",
+        help="what --verify-calibrate matches: the object crops (default), the observations' "
+        "context crops (explore --context; tells identical objects apart by what is around "
+        "them) or those with the object blacked out (docs/verify.md)",
     )
     p.set_defaults(func=_register)
 
@@ -120,11 +129,17 @@ def _register(args: argparse.Namespace) -> int:
         )
     if args.append and args.overwrite:
         raise SimViewError("--append and --overwrite exclude each other")
+    if args.verify_on != "object" and not args.verify_calibrate:
+        raise SimViewError(f"--verify-on {args.verify_on} needs --verify-calibrate")
     # Lock --out and prove it can be written before any embedding (a long run must not fail at
     # its end); the save below takes the same lock again.
     with output_lock(out, "memory directory"):
         check_output(out, overwrite=True, marker="header.json", what="memory directory")
         mem = _build_or_append(args, out, exists)
+        if args.verify_on != "object":
+            from simview.memory.verification import verification_images
+
+            verification_images(mem, args.verify_on)  # no context crops: refused before saving
         note = _calibrate_memory(mem) if not args.no_calibrate else "uncalibrated (--no-calibrate)"
         path = mem.save(out)
     h = mem.header
@@ -133,15 +148,23 @@ def _register(args: argparse.Namespace) -> int:
         f"({h.encoder}, d={h.dim}, {h.dtype}, {len(h.sources)} source(s)); {note}"
     )
     if args.verify_calibrate:
-        from simview.memory.verification import prepare_verification, save_verification
+        from simview.memory.verification import (
+            PrepareConfig,
+            prepare_verification,
+            save_verification,
+        )
 
-        prep = prepare_verification(mem)
+        # context crops were measured with LightGlue at 256 px (docs/verify.md); objects with MNN
+        cfg = PrepareConfig(images=args.verify_on)
+        if args.verify_on != "object":
+            cfg = replace(cfg, matching="lightglue", size=256)
+        prep = prepare_verification(mem, cfg)
         save_verification(path, prep, mem)
         c = prep.calibration
         print(
             f"{path}: verification calibrated on {c.probes} held-out views: top-1 "
             f"{c.accuracy_global:.3f} -> {c.accuracy_selective:.3f} verifying "
-            f"{100 * c.share_verified:.0f}% (threshold {c.threshold:.3f})"
+            f"{100 * c.share_verified:.0f}% (threshold {c.threshold:.3f}; matching {c.images})"
         )
     return 0
 

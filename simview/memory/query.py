@@ -219,7 +219,12 @@ def answer_queries(
     per = (time.perf_counter() - t0) / max(len(paths), 1)
     seconds = [per] * len(paths)
     if selective is not None:
-        sel = [selective.answer(rgb, q[b], rankings[b]) for b, (_, rgb) in enumerate(decoded)]
+        sel = [
+            selective.answer(
+                _verification_view(rgb, regions[b], selective, memory), q[b], rankings[b]
+            )
+            for b, (_, rgb) in enumerate(decoded)
+        ]
         seconds = [per + a.seconds for a in sel]
         rankings = [
             replace(a.ranking, instances=a.ranking.instances[:n_instances])
@@ -239,6 +244,29 @@ def answer_queries(
         QueryAnswer(str(img), r, float(sec), reg)
         for img, r, sec, reg in zip(images, rankings, seconds, regions, strict=True)
     ]
+
+
+def _verification_view(
+    rgb: np.ndarray,
+    region: tuple[int, int, int, int] | None,
+    selective: SelectiveVerifier,
+    memory: Memory,
+) -> np.ndarray:
+    """What a query matches under selective verification: the kind its calibration matched.
+
+    Object crops: the image as given (as before). Context kinds: the context crop around the
+    chosen region at the memory's context factor (2 when it has none); a query without a region
+    (a crop, or a whole photo answered as it is) is matched whole — a person's photo shows the
+    object with its surroundings.
+    """
+    kind = selective.cal.images
+    if kind == "object" or region is None:
+        return rgb
+    from simview.observe.context import DEFAULT_FACTOR, context_crop, surroundings
+
+    factor = memory.header.context_factor or DEFAULT_FACTOR
+    ctx = context_crop(rgb, region, factor)
+    return surroundings(ctx, region, factor) if kind == "surroundings" else ctx
 
 
 def _answer_photos(

@@ -41,13 +41,15 @@ from simview.verify.calibrate import (
     VerifyCalibration,
     fit_calibration,
 )
-from simview.verify.keypoints import Features, KeypointConfig, KeypointMatcher
+from simview.verify.keypoints import Features, ImageLike, KeypointConfig, KeypointMatcher
 from simview.verify.rerank import check_memory_crops
 from simview.verify.selective import SelectiveVerifier, StoredViews, diverse_views
 
 log = logging.getLogger(__name__)
 
 VIEW_MODES = ("diverse", "cosine")
+#: What is matched (:attr:`PrepareConfig.images`).
+IMAGE_KINDS = ("object", "context", "surroundings")
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,10 @@ class PrepareConfig:
             :class:`~simview.verify.keypoints.KeypointConfig`) or ``"lightglue"``. On the demo
             home the two gave the same calibrated accuracy on held-out views, and MNN is an
             order of magnitude cheaper on this CPU (docs/verify.md).
+        images: what is matched: ``"object"`` (the square crops, default), ``"context"`` (the
+            observations' context crops, ``simview explore --context``) or ``"surroundings"``
+            (the context crops with the object's square blacked out). Identical objects give
+            the same object crop; their surroundings differ (docs/verify.md).
     """
 
     top_n: int = 3
@@ -83,6 +89,7 @@ class PrepareConfig:
     max_keypoints: int = 512
     batched: bool = False
     matching: str = "mnn"
+    images: str = "object"
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one line."""
@@ -96,6 +103,10 @@ class PrepareConfig:
             raise SimViewError(f"view mode must be one of {', '.join(VIEW_MODES)}")
         if self.geometry not in ("auto", "fundamental", "homography"):
             raise SimViewError("geometry must be auto, fundamental or homography")
+        if self.images not in IMAGE_KINDS:
+            raise SimViewError(
+                f"verification images must be one of {', '.join(IMAGE_KINDS)}, got {self.images!r}"
+            )
 
     def keypoint_config(self) -> KeypointConfig:
         """The matcher settings."""
@@ -117,6 +128,64 @@ class RowGeometry:
     cam_xz: np.ndarray
     bearing: np.ndarray
     extent: np.ndarray
+
+
+def verification_images(
+    memory: Memory, kind: str, obs_dir: Path | str | None = None
+) -> Callable[[int], ImageLike]:
+    """Memory row → the image verification matches for it.
+
+    Args:
+        memory: the memory.
+        kind: one of :data:`IMAGE_KINDS`.
+        obs_dir: for context kinds, an observation directory with context crops whose obs_ids
+            include the memory's (default: each row's own source directory).
+
+    Raises:
+        SimViewError: an unknown kind, or a row whose observations have no context crop.
+    """
+    if kind == "object":
+        return lambda r: str(memory.crop[r])
+    if kind not in IMAGE_KINDS:
+        raise SimViewError(f"verification images must be one of {', '.join(IMAGE_KINDS)}")
+    dirs = [Path(s.path) for s in memory.header.sources] if obs_dir is None else [Path(obs_dir)]
+    found: dict[tuple[int, int], tuple[str, tuple[int, int, int, int], float]] = {}
+    for s, d in enumerate(dirs):
+        t = read_observations(
+            d, columns=("obs_id", "x0", "y0", "x1", "y1"), optional=("context", "context_factor")
+        )
+        if "context" not in t.column_names:
+            raise SimViewError(
+                f"{d}: the observations have no context crops; explore with `simview explore "
+                "--context` to verify on context"
+            )
+        box = np.stack([t.array(c, np.int64) for c in ("x0", "y0", "x1", "y1")], axis=1)
+        fac = t.array("context_factor", np.float64)
+        ids = t.array("obs_id", np.int64)
+        for o, p, b, f in zip(ids, t.files("context"), box, fac, strict=True):
+            found[(s, int(o))] = (str(p), (int(b[0]), int(b[1]), int(b[2]), int(b[3])), float(f))
+    one = obs_dir is not None
+    src = np.zeros(len(memory), np.int64) if one else np.asarray(memory.source, np.int64)
+    where = list(
+        zip(src.tolist(), np.asarray(memory.source_obs_id, np.int64).tolist(), strict=True)
+    )
+    missing = [w for w in where if w not in found]
+    if missing:
+        raise SimViewError(
+            f"{len(missing)} memory rows (obs_id {missing[0][1]} first) have no context crop "
+            f"in {dirs[missing[0][0]]}"
+        )
+    if kind == "context":
+        return lambda r: found[where[r]][0]
+
+    def surround(r: int) -> ImageLike:
+        from simview.images import open_rgb
+        from simview.observe.context import surroundings
+
+        path, box, factor = found[where[r]]
+        return surroundings(open_rgb(path), box, factor)
+
+    return surround
 
 
 def row_geometry(memory: Memory) -> RowGeometry:
@@ -247,6 +316,7 @@ def prepare_verification(
     cfg: PrepareConfig | None = None,
     matcher: KeypointMatcher | None = None,
     progress: Callable[[int, int], None] | None = None,
+    images: Callable[[int], ImageLike] | None = None,
 ) -> PreparedVerification:
     """Choose views, extract their keypoints, answer held-out views and fit the calibration.
 
@@ -255,6 +325,8 @@ def prepare_verification(
         cfg: settings.
         matcher: the keypoint matcher (default: one with ``cfg.keypoint_config()``).
         progress: called with (done, total) after each probe.
+        images: memory row → the image matched (default: :func:`verification_images` of
+            ``cfg.images`` from the memory's sources).
 
     Returns:
         :class:`PreparedVerification` (see the module docstring); only memory views are used.
@@ -263,12 +335,14 @@ def prepare_verification(
         SimViewError: no crop files, or too few probes to fit.
     """
     cfg = cfg or PrepareConfig()
-    check_memory_crops(memory)
+    if cfg.images == "object":
+        check_memory_crops(memory)
+    image = images or verification_images(memory, cfg.images)
     matcher = matcher or KeypointMatcher(cfg.keypoint_config())
     t0 = time.perf_counter()
     geo = row_geometry(memory)
     rows = choose_views(memory, geo, cfg.views)
-    feats = {int(r): matcher.features(str(memory.crop[r])) for v in rows.values() for r in v}
+    feats = {int(r): matcher.features(image(int(r))) for v in rows.values() for r in v}
     t1 = time.perf_counter()
     meta: dict[str, Any] = {
         "top_n": cfg.top_n,
@@ -278,13 +352,14 @@ def prepare_verification(
         "keypoints": asdict(matcher.cfg),
         "holdout_radius": cfg.holdout_radius,
         "count": len(memory),
+        "images": cfg.images,
     }
     views = StoredViews(rows, feats)
     unfitted = VerifyCalibration(
         Logistic((0.0, 0.0), 0.0), Logistic((0.0, 0.0, 0.0), 0.0), 0.0, probes=0,
         accuracy_global=0.0, accuracy_selective=0.0, share_verified=0.0, **meta,
     )  # fmt: skip
-    ver = SelectiveVerifier(memory, unfitted, views, matcher)
+    ver = SelectiveVerifier(memory, unfitted, views, matcher, image)
     probe_rows = choose_probes(memory, rows, cfg.probes_per_instance, cfg.max_probes)
     probes = []
     rows_of = _segments(memory)
@@ -296,7 +371,7 @@ def prepare_verification(
         seg = rows_of[true]
         if len(ids) < 2 or held[seg].all():
             continue  # the probe's instance has no view left: no query could find it
-        fq = matcher.features(str(memory.crop[r]))
+        fq = matcher.features(image(r))
         counts, matches, _ = ver.evidence(fq, ids.tolist(), q, _mask(held), cfg.batched)
         probes.append(
             Probe(
@@ -375,4 +450,10 @@ def load_verifier(
         rows.setdefault(int(memory.instance_id[r]), []).append(r)
     views = StoredViews({i: np.asarray(v, np.int64) for i, v in rows.items()}, feats)
     matcher = matcher or KeypointMatcher(KeypointConfig(**cal.keypoints))
-    return SelectiveVerifier(memory, cal, views, matcher)
+    # stored views need no image; a cosine-chosen view is read from the calibration's kind
+    lazy = (
+        None
+        if cal.view_mode != "cosine" or cal.images == "object"
+        else verification_images(memory, cal.images)
+    )
+    return SelectiveVerifier(memory, cal, views, matcher, lazy)

@@ -198,6 +198,9 @@ class VerifyCalibration:
         accuracy_selective: with selective verification at ``threshold``.
         share_verified: share of probes below ``threshold``.
         probe_obs_ids: obs_ids of the probes.
+        images: what is matched: ``"object"`` (the square crops), ``"context"`` (the context
+            crops around them) or ``"surroundings"`` (context crops with the object's square
+            blacked out); a query is matched with the same kind of image of itself.
     """
 
     confidence: Logistic
@@ -215,6 +218,7 @@ class VerifyCalibration:
     accuracy_selective: float
     share_verified: float
     probe_obs_ids: tuple[int, ...] = field(default=())
+    images: str = "object"
 
     def to_json(self) -> dict[str, Any]:
         """A JSON document (``verify_calibration.json`` of a memory)."""
@@ -253,6 +257,7 @@ class VerifyCalibration:
                 accuracy_selective=float(d["accuracy_selective"]),
                 share_verified=float(d["share_verified"]),
                 probe_obs_ids=tuple(int(x) for x in d.get("probe_obs_ids", ())),
+                images=str(d.get("images", "object")),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise SimViewError(

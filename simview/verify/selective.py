@@ -133,6 +133,8 @@ class SelectiveVerifier:
         views: its :class:`StoredViews`.
         matcher: a :class:`~simview.verify.keypoints.KeypointMatcher` with the calibration's
             keypoint settings.
+        images: memory row → the image matched for it when its features are not stored
+            (default: its crop; the calibration's ``images`` say which kind).
     """
 
     def __init__(
@@ -141,11 +143,13 @@ class SelectiveVerifier:
         calibration: VerifyCalibration,
         views: StoredViews,
         matcher: KeypointMatcher,
+        images: Callable[[int], ImageLike] | None = None,
     ) -> None:
         self.memory = memory
         self.cal = calibration
         self.views = views
         self.matcher = matcher
+        self.images = images
 
     def candidate_rows(
         self, iid: int, qvec: np.ndarray | None, exclude: Callable[[np.ndarray], np.ndarray] | None
@@ -164,7 +168,10 @@ class SelectiveVerifier:
 
     def _features(self, row: int) -> Features:
         f = self.views.features.get(int(row))
-        return f if f is not None else self.matcher.features(str(self.memory.crop[row]))
+        if f is not None:
+            return f
+        image = self.images(int(row)) if self.images is not None else str(self.memory.crop[row])
+        return self.matcher.features(image)
 
     def evidence(
         self,
@@ -211,7 +218,9 @@ class SelectiveVerifier:
         """Verify one query if unsure.
 
         Args:
-            image: the query crop (path or RGB array), as embedded.
+            image: the query crop (path or RGB array), as embedded; its context crop (or its
+                surroundings) when the calibration's ``images`` are ``"context"``
+                (``"surroundings"``).
             qvec: (d,) its L2-normalised feature.
             ranking: its global :class:`~simview.memory.Ranking` (instances by max cosine).
             batched: match all pairs in one batched LightGlue call.
