@@ -239,6 +239,8 @@ def verify_on_context(
     ctx_obs: Path,
     kind: str,
     out: Path,
+    candidates: str = "same-category",
+    probes_per_instance: int = 6,
 ) -> tuple[np.ndarray, dict[str, object]]:
     """Selective verification matching context crops, calibrated on the memory's own views.
 
@@ -253,11 +255,15 @@ def verify_on_context(
         verification_images,
     )
 
-    cfg = PrepareConfig(images=kind, matching="lightglue", size=256)
+    cfg = PrepareConfig(
+        images=kind, matching="lightglue", size=256, candidates=candidates,
+        probes_per_instance=probes_per_instance, max_probes=400,
+    )  # fmt: skip
     full = rank_with_context(mem, q_obj, q_ctx, 0.0, ranked=len(mem.segment_ids)).ids
     out.mkdir(parents=True, exist_ok=True)
-    cache = out / f"verify-{kind}.npz"
-    info_path = out / f"verify-{kind}.json"
+    tag = f"{kind}-{candidates}-p{probes_per_instance}"
+    cache = out / f"verify-{tag}.npz"
+    info_path = out / f"verify-{tag}.json"
     if cache.is_file() and info_path.is_file():
         return np.load(cache)["ids"], json.loads(info_path.read_text())
     t0 = time.perf_counter()
@@ -285,6 +291,8 @@ def verify_on_context(
     cal = prep.calibration
     info: dict[str, object] = {
         "images": kind,
+        "candidates": candidates,
+        "probes_per_instance": probes_per_instance,
         "threshold": cal.threshold,
         "probes": cal.probes,
         "probe_top1_global": round(cal.accuracy_global, 4),

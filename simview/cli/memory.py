@@ -57,6 +57,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "context crops (explore --context; tells identical objects apart by what is around "
         "them) or those with the object blacked out (docs/verify.md)",
     )
+    p.add_argument(
+        "--verify-candidates",
+        choices=("all", "same-category"),
+        default="all",
+        help="which of the top candidates --verify-calibrate decides between: all (default) or "
+        "only those of the top-1's category (look-alikes; docs/verify.md)",
+    )
     p.set_defaults(func=_register)
 
     c = sub.add_parser(
@@ -131,6 +138,8 @@ def _register(args: argparse.Namespace) -> int:
         raise SimViewError("--append and --overwrite exclude each other")
     if args.verify_on != "object" and not args.verify_calibrate:
         raise SimViewError(f"--verify-on {args.verify_on} needs --verify-calibrate")
+    if args.verify_candidates != "all" and not args.verify_calibrate:
+        raise SimViewError(f"--verify-candidates {args.verify_candidates} needs --verify-calibrate")
     # Lock --out and prove it can be written before any embedding (a long run must not fail at
     # its end); the save below takes the same lock again.
     with output_lock(out, "memory directory"):
@@ -155,7 +164,7 @@ def _register(args: argparse.Namespace) -> int:
         )
 
         # context crops were measured with LightGlue at 256 px (docs/verify.md); objects with MNN
-        cfg = PrepareConfig(images=args.verify_on)
+        cfg = PrepareConfig(images=args.verify_on, candidates=args.verify_candidates)
         if args.verify_on != "object":
             cfg = replace(cfg, matching="lightglue", size=256)
         prep = prepare_verification(mem, cfg)

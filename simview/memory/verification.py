@@ -43,13 +43,20 @@ from simview.verify.calibrate import (
 )
 from simview.verify.keypoints import Features, ImageLike, KeypointConfig, KeypointMatcher
 from simview.verify.rerank import check_memory_crops
-from simview.verify.selective import SelectiveVerifier, StoredViews, diverse_views
+from simview.verify.selective import (
+    SelectiveVerifier,
+    StoredViews,
+    candidate_slots,
+    diverse_views,
+)
 
 log = logging.getLogger(__name__)
 
 VIEW_MODES = ("diverse", "cosine")
 #: What is matched (:attr:`PrepareConfig.images`).
 IMAGE_KINDS = ("object", "context", "surroundings")
+#: Which of the global top candidates are verified (:attr:`PrepareConfig.candidates`).
+CANDIDATE_MODES = ("all", "same-category")
 
 
 @dataclass(frozen=True)
@@ -76,6 +83,9 @@ class PrepareConfig:
             observations' context crops, ``simview explore --context``) or ``"surroundings"``
             (the context crops with the object's square blacked out). Identical objects give
             the same object crop; their surroundings differ (docs/verify.md).
+        candidates: ``"all"`` (the global top ``top_n``) or ``"same-category"`` (only those in
+            the top-1's category; probes are then drawn from instances whose category has
+            another instance in the memory).
     """
 
     top_n: int = 3
@@ -90,6 +100,7 @@ class PrepareConfig:
     batched: bool = False
     matching: str = "mnn"
     images: str = "object"
+    candidates: str = "all"
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one line."""
@@ -103,6 +114,11 @@ class PrepareConfig:
             raise SimViewError(f"view mode must be one of {', '.join(VIEW_MODES)}")
         if self.geometry not in ("auto", "fundamental", "homography"):
             raise SimViewError("geometry must be auto, fundamental or homography")
+        if self.candidates not in CANDIDATE_MODES:
+            raise SimViewError(
+                f"verification candidates must be one of {', '.join(CANDIDATE_MODES)}, "
+                f"got {self.candidates!r}"
+            )
         if self.images not in IMAGE_KINDS:
             raise SimViewError(
                 f"verification images must be one of {', '.join(IMAGE_KINDS)}, got {self.images!r}"
@@ -240,10 +256,20 @@ def choose_views(memory: Memory, geo: RowGeometry, k: int) -> dict[int, np.ndarr
 
 
 def choose_probes(
-    memory: Memory, views: dict[int, np.ndarray], per_instance: int, max_probes: int
+    memory: Memory,
+    views: dict[int, np.ndarray],
+    per_instance: int,
+    max_probes: int,
+    same_category: bool = False,
 ) -> np.ndarray:
-    """Memory rows held out to calibrate: per instance, non-view rows spread evenly by index."""
+    """Memory rows held out to calibrate: per instance, non-view rows spread evenly by index.
+
+    With ``same_category`` only instances whose category has another instance in the memory.
+    """
     seg = _segments(memory)
+    if same_category:
+        cats = [_category(memory, i) for i in seg]
+        seg = {i: r for i, r in seg.items() if cats.count(_category(memory, i)) > 1}
     per = per_instance
     while per > 1 and per * len(seg) > max_probes:
         per -= 1
@@ -258,6 +284,11 @@ def choose_probes(
     if len(out) > max_probes:
         out = [out[j] for j in np.round(np.linspace(0, len(out) - 1, max_probes)).astype(int)]
     return np.asarray(out, np.int64)
+
+
+def _category(memory: Memory, iid: int) -> str:
+    rec = memory.instances.get(int(iid))
+    return rec.category if rec is not None else "unknown"
 
 
 def _holdout(geo: RowGeometry, row: int, radius: float) -> np.ndarray:
@@ -353,6 +384,7 @@ def prepare_verification(
         "holdout_radius": cfg.holdout_radius,
         "count": len(memory),
         "images": cfg.images,
+        "candidates": cfg.candidates,
     }
     views = StoredViews(rows, feats)
     unfitted = VerifyCalibration(
@@ -360,7 +392,8 @@ def prepare_verification(
         accuracy_global=0.0, accuracy_selective=0.0, share_verified=0.0, **meta,
     )  # fmt: skip
     ver = SelectiveVerifier(memory, unfitted, views, matcher, image)
-    probe_rows = choose_probes(memory, rows, cfg.probes_per_instance, cfg.max_probes)
+    same = cfg.candidates == "same-category"
+    probe_rows = choose_probes(memory, rows, cfg.probes_per_instance, cfg.max_probes, same)
     probes = []
     rows_of = _segments(memory)
     for j, r in enumerate(probe_rows.tolist()):
@@ -371,6 +404,10 @@ def prepare_verification(
         seg = rows_of[true]
         if len(ids) < 2 or held[seg].all():
             continue  # the probe's instance has no view left: no query could find it
+        keep = candidate_slots([_category(memory, int(i)) for i in ids], unfitted)
+        if len(keep) < 2:
+            continue  # nothing a query like it would verify
+        ids, scores = ids[keep], scores[keep]
         fq = matcher.features(image(r))
         counts, matches, _ = ver.evidence(fq, ids.tolist(), q, _mask(held), cfg.batched)
         probes.append(

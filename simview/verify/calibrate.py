@@ -201,6 +201,9 @@ class VerifyCalibration:
         images: what is matched: ``"object"`` (the square crops), ``"context"`` (the context
             crops around them) or ``"surroundings"`` (context crops with the object's square
             blacked out); a query is matched with the same kind of image of itself.
+        candidates: ``"all"`` (the global top ``top_n``) or ``"same-category"`` (those of
+            them in the top-1's category: the choice between look-alikes; c₂ is then the
+            best other instance of that category, and a query with none is not verified).
     """
 
     confidence: Logistic
@@ -219,6 +222,7 @@ class VerifyCalibration:
     share_verified: float
     probe_obs_ids: tuple[int, ...] = field(default=())
     images: str = "object"
+    candidates: str = "all"
 
     def to_json(self) -> dict[str, Any]:
         """A JSON document (``verify_calibration.json`` of a memory)."""
@@ -258,6 +262,7 @@ class VerifyCalibration:
                 share_verified=float(d["share_verified"]),
                 probe_obs_ids=tuple(int(x) for x in d.get("probe_obs_ids", ())),
                 images=str(d.get("images", "object")),
+                candidates=str(d.get("candidates", "all")),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise SimViewError(

@@ -231,28 +231,41 @@ class SelectiveVerifier:
         inst = list(ranking.instances)
         if not inst:
             return SelectiveAnswer(ranking, 0.0, False, 0.0, 0)
-        c1 = float(inst[0].score)
-        c2 = float(inst[1].score) if len(inst) > 1 else -1.0
+        slots = candidate_slots([str(r.category) for r in inst], self.cal)
+        if len(slots) < 2:  # nothing to choose between
+            q = self.cal.confidence_of(float(inst[0].score), -1.0)
+            return SelectiveAnswer(ranking, q, False, 0.0, 0)
+        head = [inst[k] for k in slots]
+        c1, c2 = float(head[0].score), float(head[1].score)
         q = self.cal.confidence_of(c1, c2)
-        if not q < self.cal.threshold or len(inst) < 2:
+        if not q < self.cal.threshold:
             return SelectiveAnswer(ranking, q, False, 0.0, 0)
         t0 = time.perf_counter()
         fq = self.matcher.features(load_rgb(image))
-        head = inst[: self.cal.top_n]
         counts, matches, pairs = self.evidence(
             fq, [int(r.instance_id) for r in head], np.asarray(qvec, np.float32), None, batched
         )
         cos = [r.score for r in head]
         order = combined_order(cos, counts, matches, self.cal.combine)
         s = self.cal.combine.logit(evidence_features(cos, counts, matches))
-        new = []
-        for j in order.tolist():
-            r = head[j]
-            new.append(_vi(r, counts[j], float(s[j])))
-        for r in inst[len(head) :]:
-            new.append(_vi(r, -1, float(r.score)))
+        # the verified candidates take their slots in the new order; the others stay put
+        new = [_vi(r, -1, float(r.score)) for r in inst]
+        for k, j in zip(slots, order.tolist(), strict=True):
+            new[k] = _vi(head[j], counts[j], float(s[j]))
         secs = time.perf_counter() - t0
         return SelectiveAnswer(VerifiedRanking(tuple(new), secs, pairs), q, True, secs, pairs)
+
+
+def candidate_slots(categories: Sequence[str], cal: VerifyCalibration) -> list[int]:
+    """Positions in a global ranking (by its instances' categories) that verification decides.
+
+    The first ``cal.top_n``; with ``cal.candidates == "same-category"`` only those of the
+    top-1's category (the top-1 first).
+    """
+    top = list(categories[: cal.top_n])
+    if cal.candidates == "same-category":
+        return [k for k, c in enumerate(top) if c == top[0]] if top else []
+    return list(range(len(top)))
 
 
 def _vi(r: Any, inliers: int, score: float) -> VerifiedInstance:
@@ -277,4 +290,10 @@ def _segments(memory: Memory) -> dict[int, np.ndarray]:
     }
 
 
-__all__ = ["SelectiveAnswer", "SelectiveVerifier", "StoredViews", "diverse_views"]
+__all__ = [
+    "SelectiveAnswer",
+    "SelectiveVerifier",
+    "StoredViews",
+    "candidate_slots",
+    "diverse_views",
+]

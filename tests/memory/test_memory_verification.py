@@ -261,6 +261,7 @@ def test_register_verify_on_context_then_query_a_whole_photo(
     for argv, why in (
         ([str(plain_obs), "--verify-calibrate", "--verify-on", "context"], "no context crops"),
         ([str(obs), "--verify-on", "context"], "needs --verify-calibrate"),
+        ([str(obs), "--verify-candidates", "same-category"], "needs --verify-calibrate"),
     ):
         assert main(["register", *argv, "--out", str(d)]) != 0
         err = capsys.readouterr().err.strip().splitlines()

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -7,7 +9,7 @@ from verify_helpers import make_memory
 from simview.memory.retrieve import retrieve
 from simview.verify.calibrate import Logistic, VerifyCalibration
 from simview.verify.keypoints import Features, KeypointConfig, PairResult
-from simview.verify.selective import SelectiveVerifier, StoredViews
+from simview.verify.selective import SelectiveVerifier, StoredViews, candidate_slots
 
 
 class TagMatcher:
@@ -85,3 +87,42 @@ def test_an_unsure_answer_is_reordered_by_the_calibrated_score(tmp_path):
     ids = a.ranking.ids()
     assert sorted(ids) == sorted(r.instance_id for r in rk.instances)  # nothing lost
     assert ids[3:] == [r.instance_id for r in rk.instances[3:]]  # unverified keep their order
+
+
+def test_same_category_mode_decides_only_between_look_alikes(tmp_path):
+    mem = make_memory(tmp_path, {i: 3 for i in range(1, 9)}, seed=3)  # odd: chairs, even: tvs
+    q = np.asarray(mem.vectors[0], np.float32)
+    rk = retrieve(mem, q[None], top_k=1, n_instances=8)[0]
+    cal = replace(_cal(2.0), candidates="same-category", top_n=8)
+    cats = [r.category for r in rk.instances]
+    slots = candidate_slots(cats, cal)
+    assert slots == [k for k, c in enumerate(cats) if c == cats[0]] and len(slots) >= 2
+    assert candidate_slots(cats, replace(cal, candidates="all", top_n=3)) == [0, 1, 2]
+    other = next(r for r in rk.instances if r.category != cats[0])
+    rival = rk.instances[slots[-1]]
+    top = rk.instances[0].instance_id
+    for favour, best in ((other.instance_id, top), (rival.instance_id, rival.instance_id)):
+        ver = SelectiveVerifier(mem, cal, _views(mem, favour), TagMatcher(mem, favour))
+        a = ver.answer(np.zeros((8, 8, 3), np.uint8), q, rk)
+        assert a.verified and a.ranking.best.instance_id == best
+        ids = a.ranking.ids()
+        assert [ids[k] for k in range(len(ids)) if k not in slots] == [
+            r.instance_id for k, r in enumerate(rk.instances) if k not in slots
+        ]  # the other category keeps its places
+    # no look-alike among the candidates: nothing to verify
+    lone = replace(cal, top_n=1)
+    ver = SelectiveVerifier(mem, lone, _views(mem, top), TagMatcher(mem, top))
+    assert not ver.answer(np.zeros((8, 8, 3), np.uint8), q, rk).verified
+
+
+def test_same_category_probes_calibrate_only_choices_between_look_alikes(tmp_path):
+    from simview.memory.verification import PrepareConfig, prepare_verification
+
+    mem = make_memory(tmp_path, {i: 4 for i in range(1, 9)}, seed=5)
+    cfg = PrepareConfig(top_n=4, views=1, probes_per_instance=2, candidates="same-category")
+    prep = prepare_verification(mem, cfg, TagMatcher(mem, favour=1))
+    assert prep.calibration.candidates == "same-category" and len(prep.probes) >= 4
+    for p in prep.probes:
+        cats = {mem.instances[i].category for i in p.cand_ids}
+        assert len(p.cand_ids) >= 2 and len(cats) == 1
+        assert p.second == p.cosines[1]
