@@ -241,6 +241,7 @@ def verify_on_context(
     out: Path,
     candidates: str = "same-category",
     probes_per_instance: int = 6,
+    view_mode: str = "cosine",
 ) -> tuple[np.ndarray, dict[str, object]]:
     """Selective verification matching context crops, calibrated on the memory's own views.
 
@@ -257,11 +258,11 @@ def verify_on_context(
 
     cfg = PrepareConfig(
         images=kind, matching="lightglue", size=256, candidates=candidates,
-        probes_per_instance=probes_per_instance, max_probes=400,
+        probes_per_instance=probes_per_instance, max_probes=400, view_mode=view_mode,
     )  # fmt: skip
     full = rank_with_context(mem, q_obj, q_ctx, 0.0, ranked=len(mem.segment_ids)).ids
     out.mkdir(parents=True, exist_ok=True)
-    tag = f"{kind}-{candidates}-p{probes_per_instance}"
+    tag = f"{kind}-{candidates}-p{probes_per_instance}-{view_mode}"
     cache = out / f"verify-{tag}.npz"
     info_path = out / f"verify-{tag}.json"
     if cache.is_file() and info_path.is_file():
@@ -293,6 +294,7 @@ def verify_on_context(
         "images": kind,
         "candidates": candidates,
         "probes_per_instance": probes_per_instance,
+        "view_mode": view_mode,
         "threshold": cal.threshold,
         "probes": cal.probes,
         "probe_top1_global": round(cal.accuracy_global, 4),
@@ -319,6 +321,7 @@ def run_home(
     finetune: bool,
     surround: bool = False,
     verify: tuple[str, ...] = (),
+    verify_memories: tuple[str, ...] = ("simview", "simview-context-ft"),
 ) -> dict:
     from simview.train.config import FinetuneConfig
     from simview.train.fit import finetune as run_finetune
@@ -449,7 +452,7 @@ def run_home(
             ),
         }
         res[kind] = {"calibration": cal.to_json(), **rows}
-        for vk in verify if kind in ("simview", "simview-context-ft") else ():
+        for vk in verify if kind in verify_memories else ():
             imgs = qctx_images() if vk == "context" else pool_surroundings(
                 hw / "queries", qctx_images(), factor
             )  # fmt: skip
@@ -592,6 +595,13 @@ def main() -> None:
         choices=["context", "surroundings"],
         help="also selective verification matching these images (SimView's memories)",
     )
+    ap.add_argument(
+        "--verify-memories",
+        nargs="+",
+        default=["simview", "simview-context-ft"],
+        choices=["simview", "simview-context-ft"],
+        help="the memories --verify answers with (the demo's SimView, the context fine-tune)",
+    )
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
     ap.add_argument("--quick-queries", type=int, default=5)
@@ -623,6 +633,7 @@ def main() -> None:
             not args.no_finetune,
             args.surroundings,
             tuple(args.verify),
+            tuple(args.verify_memories),
         )
         out.write_text(json.dumps(allres, indent=1) + "\n")
         log.info("%s done", h)

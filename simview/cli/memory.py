@@ -163,10 +163,15 @@ def _register(args: argparse.Namespace) -> int:
             save_verification,
         )
 
-        # context crops were measured with LightGlue at 256 px (docs/verify.md); objects with MNN
         cfg = PrepareConfig(images=args.verify_on, candidates=args.verify_candidates)
         if args.verify_on != "object":
-            cfg = replace(cfg, matching="lightglue", size=256)
+            # the settings context verification was measured with (docs/verify.md): LightGlue at
+            # 256 px, the candidates' views nearest the query in feature space (diverse views see
+            # other surroundings), 6 probes per instance
+            cfg = replace(
+                cfg, matching="lightglue", size=256, view_mode="cosine", probes_per_instance=6,
+                max_probes=400,
+            )  # fmt: skip
         prep = prepare_verification(mem, cfg)
         save_verification(path, prep, mem)
         c = prep.calibration
