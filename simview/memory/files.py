@@ -522,9 +522,13 @@ def _read_columns(path: Path, types: dict[str, pa.DataType], rows: int | None) -
         table = pq.read_table(path)
     except FileNotFoundError:
         raise SimViewError(f"{path}: missing; the memory is incomplete") from None
-    except (pa.ArrowException, OSError) as e:
+    except (pa.ArrowException, OSError, UnicodeDecodeError) as e:
         raise SimViewError(f"{path}: not a readable parquet table ({e})") from None
-    missing = [c for c in types if c not in table.column_names]
+    try:
+        names = table.column_names
+    except UnicodeDecodeError:  # a damaged schema: a column name that is not UTF-8
+        raise SimViewError(f"{path}: column names are not text; the memory is corrupt") from None
+    missing = [c for c in types if c not in names]
     if missing:
         raise SimViewError(f"{path}: lacks columns {missing}; the memory is corrupt")
     for name, typ in types.items():

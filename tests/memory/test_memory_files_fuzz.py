@@ -5,7 +5,7 @@ import shutil
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from memory_helpers import make_memory, unit_rows
 
@@ -80,6 +80,8 @@ def test_damaged_header_loads_or_is_refused(good_memory, tmp_path, data):
     cut=st.floats(0, 1),
     flips=st.lists(st.tuples(st.floats(0, 1), st.integers(0, 255)), max_size=4),
 )
+# found by this test: a flipped byte in a column name (pyarrow raised UnicodeDecodeError)
+@example(name="observations.parquet", cut=1.0, flips=[(0.375, 128)])
 def test_damaged_bytes_load_or_are_refused(good_memory, tmp_path, name, cut, flips):
     d = tmp_path / "m"
     shutil.rmtree(d, ignore_errors=True)
