@@ -275,3 +275,31 @@ def test_register_verify_on_context_then_query_a_whole_photo(
     frame = str(obs / read_observations(obs, columns=("context",)).values("context")[0])
     assert main(["query", str(d), frame, "--verify", "--json", "--no-goal"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[0])["instance_id"] > 0
+
+
+def test_a_query_is_matched_with_the_kind_of_image_the_calibration_matched(context_memory):
+    from types import SimpleNamespace
+
+    from simview.memory.query import _verification_view
+    from simview.observe.context import context_crop
+
+    mem, _, _ = context_memory
+    rng = np.random.default_rng(0)
+    photo = rng.integers(1, 255, (120, 160, 3), dtype=np.uint8)  # no black pixel of its own
+    box = (60, 40, 90, 70)
+
+    def view(kind, region):
+        return _verification_view(
+            photo, region, SimpleNamespace(cal=SimpleNamespace(images=kind)), mem
+        )
+
+    assert view("object", box) is photo  # object crops: the image as embedded, as before
+    assert view("context", None) is photo  # no region: the whole photo is its own context
+    want = context_crop(photo, box, mem.header.context_factor or 2.0)
+    np.testing.assert_array_equal(view("context", box), want)
+    sur = view("surroundings", box)
+    s = sur.shape[0]
+    assert (
+        sur.shape == want.shape and not sur[s // 2 - 3 : s // 2 + 3, s // 2 - 3 : s // 2 + 3].any()
+    )
+    assert sur[:3, :3].all()  # the surroundings themselves are kept

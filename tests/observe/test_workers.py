@@ -10,7 +10,7 @@ import threading
 import pytest
 
 from simview.errors import SimViewError
-from simview.observe.workers import ordered_map, start_method
+from simview.observe.workers import ordered_map
 
 #: Held by a thread of the parent in the tests below; a forked child inherits it held.
 _LOCK = threading.Lock()
@@ -25,10 +25,6 @@ def _double_under_lock(x: int) -> int:
 
 def _no_setup() -> None:
     pass
-
-
-def test_workers_never_fork_the_caller():
-    assert start_method() in ("forkserver", "spawn")
 
 
 def test_workers_do_not_inherit_a_lock_another_thread_holds():
