@@ -267,15 +267,18 @@ def verify_on_context(
     info_path = out / f"verify-{tag}.json"
     if cache.is_file() and info_path.is_file():
         return np.load(cache)["ids"], json.loads(info_path.read_text())
-    t0 = time.perf_counter()
-    prep = prepare_verification(mem, cfg, images=verification_images(mem, kind, ctx_obs))
-    prep_s = time.perf_counter() - t0
     from simview.verify.keypoints import KeypointMatcher
     from simview.verify.selective import SelectiveVerifier
 
-    ver = SelectiveVerifier(
-        mem, prep.calibration, prep.views, KeypointMatcher(cfg.keypoint_config())
-    )
+    images = verification_images(mem, kind, ctx_obs)
+    matcher = KeypointMatcher(cfg.keypoint_config(), cache_dir=out / "keypoints")
+    t0 = time.perf_counter()
+    prep = prepare_verification(mem, cfg, matcher, images=images)
+    prep_s = time.perf_counter() - t0
+    probes = [dataclasses.asdict(p) for p in prep.probes]
+    (out / f"probes-{tag}.json").write_text(json.dumps(probes) + "\n")
+    # the views a query is matched with are the calibration's kind of image too
+    ver = SelectiveVerifier(mem, prep.calibration, prep.views, matcher, images)
     rk = retrieve(mem, q_obj.astype(np.float32), top_k=1, n_instances=max(cfg.top_n, 5))
     ids = full.copy()
     secs: list[float] = []
