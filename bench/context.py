@@ -242,6 +242,9 @@ def verify_on_context(
     candidates: str = "same-category",
     probes_per_instance: int = 6,
     view_mode: str = "cosine",
+    matching: str = "lightglue",
+    views: int = 3,
+    view_pool: int = 0,
 ) -> tuple[np.ndarray, dict[str, object]]:
     """Selective verification matching context crops, calibrated on the memory's own views.
 
@@ -257,12 +260,17 @@ def verify_on_context(
     )
 
     cfg = PrepareConfig(
-        images=kind, matching="lightglue", size=256, candidates=candidates,
+        images=kind, matching=matching, size=256, candidates=candidates,
         probes_per_instance=probes_per_instance, max_probes=400, view_mode=view_mode,
+        views=views, view_pool=view_pool,
     )  # fmt: skip
     full = rank_with_context(mem, q_obj, q_ctx, 0.0, ranked=len(mem.segment_ids)).ids
     out.mkdir(parents=True, exist_ok=True)
     tag = f"{kind}-{candidates}-p{probes_per_instance}-{view_mode}"
+    if matching != "lightglue":  # the first runs' files keep their names
+        tag += f"-{matching}"
+    if (views, view_pool) != (3, 0):
+        tag += f"-v{views}-pool{view_pool}"
     cache = out / f"verify-{tag}.npz"
     info_path = out / f"verify-{tag}.json"
     if cache.is_file() and info_path.is_file():
@@ -282,12 +290,21 @@ def verify_on_context(
     rk = retrieve(mem, q_obj.astype(np.float32), top_k=1, n_instances=max(cfg.top_n, 5))
     ids = full.copy()
     secs: list[float] = []
+    parts: dict[str, list[float]] = {
+        "extract_s": [],
+        "extracted": [],
+        "match_s": [],
+        "ransac_s": [],
+    }
     changed = 0
     for j, (img, q) in enumerate(zip(q_images, q_obj.astype(np.float32), strict=True)):
+        before = dataclasses.replace(matcher.stats)
         a = ver.answer(img, q, rk[j])
         if not a.verified:
             continue
         secs.append(a.seconds)
+        for k, v in parts.items():
+            v.append(float(getattr(matcher.stats, k) - getattr(before, k)))
         head = [int(r.instance_id) for r in a.ranking.instances[: cfg.top_n]]
         rest = [int(i) for i in full[j] if int(i) not in head]
         ids[j] = np.asarray(head + rest, np.int64)
@@ -309,6 +326,17 @@ def verify_on_context(
         "pool_top1_changed": changed,
         "verified_query_ms_median": round(1000 * float(np.median(secs)), 1) if secs else None,
         "verified_query_ms_p90": round(1000 * float(np.percentile(secs, 90)), 1) if secs else None,
+        "matching": matching,
+        "views": views,
+        "view_pool": view_pool,
+        # per verified query, medians: images described (the query and any view not cached
+        # yet) and the seconds of description, matching and the geometric check
+        "verified_query_breakdown": {
+            k: round(float(np.median(v)) * (1 if k == "extracted" else 1000), 1)
+            for k, v in parts.items()
+        }
+        if secs
+        else None,
     }
     np.savez(cache, ids=ids)
     info_path.write_text(json.dumps(info, indent=1) + "\n")
@@ -325,6 +353,8 @@ def run_home(
     surround: bool = False,
     verify: tuple[str, ...] = (),
     verify_memories: tuple[str, ...] = ("simview", "simview-context-ft"),
+    verify_matching: str = "lightglue",
+    verify_views: tuple[int, int] = (3, 0),
 ) -> dict:
     from simview.train.config import FinetuneConfig
     from simview.train.fit import finetune as run_finetune
@@ -459,8 +489,16 @@ def run_home(
             imgs = qctx_images() if vk == "context" else pool_surroundings(
                 hw / "queries", qctx_images(), factor
             )  # fmt: skip
-            ids, info = verify_on_context(mem, qf, qc, imgs, ctx_obs, vk, w / kind)
-            res[kind][f"verify on {vk}"] = score_ids(
+            ids, info = verify_on_context(
+                mem, qf, qc, imgs, ctx_obs, vk, w / kind, matching=verify_matching,
+                views=verify_views[0], view_pool=verify_views[1],
+            )  # fmt: skip
+            row = f"verify on {vk}" + (
+                "" if verify_matching == "lightglue" else f" ({verify_matching})"
+            )
+            if verify_views != (3, 0):
+                row += f" ({verify_views[0]} of {verify_views[1] or 'all'} views)"
+            res[kind][row] = score_ids(
                 ids, pool_ids, cats, twins, cfg.trials, cfg.queries.per_trial, cfg.queries.seed
             ) | {"weight": 0.0, "verification": info}
     (w / "result.json").write_text(json.dumps(res, indent=1) + "\n")
@@ -605,6 +643,19 @@ def main() -> None:
         choices=["simview", "simview-context-ft"],
         help="the memories --verify answers with (the demo's SimView, the context fine-tune)",
     )
+    ap.add_argument(
+        "--verify-matching",
+        default="lightglue",
+        choices=["lightglue", "mnn"],
+        help="how --verify matches keypoints (LightGlue, or mutual nearest descriptors)",
+    )
+    ap.add_argument("--verify-views", type=int, default=3, help="views matched per candidate")
+    ap.add_argument(
+        "--verify-view-pool",
+        type=int,
+        default=0,
+        help="stored views per instance the matched ones are chosen from (0: all rows)",
+    )
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
     ap.add_argument("--quick-queries", type=int, default=5)
@@ -628,7 +679,9 @@ def main() -> None:
     out = args.work / "results.json"
     allres = json.loads(out.read_text()) if out.is_file() else {}
     for h in args.homes:
-        allres[f"{h}@{args.factor:g}"] = run_home(
+        key = f"{h}@{args.factor:g}"
+        prev = allres.get(key, {})
+        allres[key] = run_home(
             args.base,
             args.work / f"f{args.factor:g}",
             h,
@@ -637,7 +690,12 @@ def main() -> None:
             args.surroundings,
             tuple(args.verify),
             tuple(args.verify_memories),
+            args.verify_matching,
+            (args.verify_views, args.verify_view_pool),
         )
+        for kind, rows in prev.items():  # rows of other --verify runs stay
+            if isinstance(rows, dict) and isinstance(allres[key].get(kind), dict):
+                allres[key][kind] = rows | allres[key][kind]
         out.write_text(json.dumps(allres, indent=1) + "\n")
         log.info("%s done", h)
 

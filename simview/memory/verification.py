@@ -86,6 +86,10 @@ class PrepareConfig:
         candidates: ``"all"`` (the global top ``top_n``) or ``"same-category"`` (only those in
             the top-1's category; probes are then drawn from instances whose category has
             another instance in the memory).
+        view_pool: with ``view_mode="cosine"``, the viewpoint-diverse views per instance whose
+            features are stored and among which a query's ``views`` nearest in cosine are
+            chosen (0: any of the instance's rows, their features extracted on first use — a
+            verified query may then describe several images, docs/verify.md).
     """
 
     top_n: int = 3
@@ -101,6 +105,7 @@ class PrepareConfig:
     matching: str = "mnn"
     images: str = "object"
     candidates: str = "all"
+    view_pool: int = 0
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one line."""
@@ -112,6 +117,13 @@ class PrepareConfig:
             raise SimViewError(f"holdout radius must be >= 0 m, got {self.holdout_radius}")
         if self.view_mode not in VIEW_MODES:
             raise SimViewError(f"view mode must be one of {', '.join(VIEW_MODES)}")
+        if self.view_pool < 0 or (self.view_pool and self.view_pool < self.views):
+            raise SimViewError(
+                f"view pool must be 0 or at least the {self.views} views matched, "
+                f"got {self.view_pool}"
+            )
+        if self.view_pool and self.view_mode != "cosine":
+            raise SimViewError("a view pool is chosen from by cosine: it needs view mode cosine")
         if self.geometry not in ("auto", "fundamental", "homography"):
             raise SimViewError("geometry must be auto, fundamental or homography")
         if self.candidates not in CANDIDATE_MODES:
@@ -372,7 +384,7 @@ def prepare_verification(
     matcher = matcher or KeypointMatcher(cfg.keypoint_config())
     t0 = time.perf_counter()
     geo = row_geometry(memory)
-    rows = choose_views(memory, geo, cfg.views)
+    rows = choose_views(memory, geo, cfg.view_pool or cfg.views)
     feats = {int(r): matcher.features(image(int(r))) for v in rows.values() for r in v}
     t1 = time.perf_counter()
     meta: dict[str, Any] = {
@@ -385,6 +397,7 @@ def prepare_verification(
         "count": len(memory),
         "images": cfg.images,
         "candidates": cfg.candidates,
+        "view_pool": cfg.view_pool,
     }
     views = StoredViews(rows, feats)
     unfitted = VerifyCalibration(

@@ -204,6 +204,8 @@ class VerifyCalibration:
         candidates: ``"all"`` (the global top ``top_n``) or ``"same-category"`` (those of
             them in the top-1's category: the choice between look-alikes; c₂ is then the
             best other instance of that category, and a query with none is not verified).
+        view_pool: with ``view_mode="cosine"``: the views are chosen among the instance's
+            ``view_pool`` stored views (0: among all its rows).
     """
 
     confidence: Logistic
@@ -223,6 +225,7 @@ class VerifyCalibration:
     probe_obs_ids: tuple[int, ...] = field(default=())
     images: str = "object"
     candidates: str = "all"
+    view_pool: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """A JSON document (``verify_calibration.json`` of a memory)."""
@@ -263,6 +266,7 @@ class VerifyCalibration:
                 probe_obs_ids=tuple(int(x) for x in d.get("probe_obs_ids", ())),
                 images=str(d.get("images", "object")),
                 candidates=str(d.get("candidates", "all")),
+                view_pool=int(d.get("view_pool", 0)),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise SimViewError(

@@ -371,7 +371,10 @@ class KeypointMatcher:
             )
         else:
             ext = lightglue.DISK(max_num_keypoints=self.cfg.max_keypoints)
-        self._extractor = ext.eval().to(dev)
+        # channels-last: the dense descriptor map's per-pixel L2 normalisation then reduces
+        # over contiguous channels; ALIKED at 256 px took 150 ms instead of 252 ms on one thread
+        # of this CPU, same keypoints, descriptors within 2e-6 (docs/verify.md; tested)
+        self._extractor = ext.eval().to(dev, memory_format=torch.channels_last)
         lg = lightglue.LightGlue(
             features=self.cfg.features,
             filter_threshold=self.cfg.filter_threshold,
@@ -432,8 +435,9 @@ class KeypointMatcher:
         small = resize_long_side(rgb, self.cfg.size)
         h, w = small.shape[:2]
         x = torch.from_numpy(small.copy()).permute(2, 0, 1).float().div_(255.0)[None]
+        x = x.to(self._device).contiguous(memory_format=torch.channels_last)
         with torch.inference_mode(), _Threads(self.cfg.threads):
-            out = self._extractor({"image": x.to(self._device)})
+            out = self._extractor({"image": x})
         kp = out["keypoints"][0].float().cpu().numpy()
         desc = out["descriptors"][0].float().cpu().numpy()
         if self.cfg.padding_margin >= 0 and len(kp):

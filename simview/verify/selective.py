@@ -14,7 +14,8 @@ Verification views (:class:`StoredViews`) are chosen once per memory for viewpoi
 (:func:`diverse_views`) and their keypoints are computed once, when the memory is prepared for
 verification, and stored with it (:mod:`simview.memory.verification`), so a query pays only its
 own extraction and its pairs. With ``view_mode = "cosine"`` the candidate's views with the highest
-cosine to the query are matched instead (features from the matcher's cache).
+cosine to the query are matched instead: among its ``view_pool`` stored views, or, with no pool,
+among all its rows (features from the matcher's cache, extracted on first use).
 """
 
 from __future__ import annotations
@@ -150,13 +151,17 @@ class SelectiveVerifier:
         self.views = views
         self.matcher = matcher
         self.images = images
+        self._rows_of: dict[int, np.ndarray] | None = None
 
     def candidate_rows(
         self, iid: int, qvec: np.ndarray | None, exclude: Callable[[np.ndarray], np.ndarray] | None
     ) -> np.ndarray:
         """The rows of instance ``iid`` matched for one query (``exclude``: a row mask filter)."""
         if self.cal.view_mode == "cosine" and qvec is not None:
-            seg = _segments(self.memory).get(int(iid), np.zeros(0, np.int64))
+            if self.cal.view_pool:
+                seg = np.asarray(self.views.rows.get(int(iid), np.zeros(0, np.int64)), np.int64)
+            else:
+                seg = self._segments().get(int(iid), np.zeros(0, np.int64))
             if exclude is not None:
                 seg = seg[~exclude(seg)]
             sims = np.asarray(self.memory.vectors[seg], np.float32) @ qvec
@@ -165,6 +170,11 @@ class SelectiveVerifier:
         if exclude is not None and len(rows):
             rows = rows[~exclude(rows)]
         return rows
+
+    def _segments(self) -> dict[int, np.ndarray]:
+        if self._rows_of is None:
+            self._rows_of = _segments(self.memory)
+        return self._rows_of
 
     def _features(self, row: int) -> Features:
         f = self.views.features.get(int(row))

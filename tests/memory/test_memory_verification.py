@@ -100,6 +100,38 @@ def test_stored_calibration_round_trips_and_old_memories_still_load(memory):
         read_verification(d)
 
 
+def test_a_view_pool_is_stored_and_a_query_matches_its_nearest_views_only(memory):
+    from simview.memory.retrieve import retrieve
+    from simview.verify.selective import SelectiveVerifier
+
+    mem, d = memory
+    cfg = replace(CFG, view_mode="cosine", views=1, view_pool=2)
+    prep = prepare_verification(mem, cfg, RecordingMatcher(mem))
+    assert prep.calibration.view_pool == 2
+    assert all(1 <= len(v) <= 2 for v in prep.views.rows.values())
+    assert any(len(v) == 2 for v in prep.views.rows.values())
+    save_verification(d, prep, mem)
+    m = RecordingMatcher(mem)
+    ver = load_verifier(d, mem, m)
+    assert ver is not None and ver.cal.view_pool == 2
+    ver = SelectiveVerifier(mem, replace(ver.cal, threshold=2.0), ver.views, m)  # verify all
+    for r in range(0, len(mem), max(1, len(mem) // 6)):
+        q = np.asarray(mem.vectors[r], np.float32)
+        for iid, pool in ver.views.rows.items():
+            got = ver.candidate_rows(iid, q, None)
+            sims = np.asarray(mem.vectors[pool], np.float32) @ q
+            assert got.tolist() == [int(pool[np.argmax(sims)])]  # the nearest of its pool
+        ranking = retrieve(mem, q[None], top_k=1, n_instances=3)[0]
+        ver.answer(np.zeros((8, 8, 3), np.uint8), q, ranking)
+    assert not m.seen  # every view matched had its features stored: no image was read
+    for bad, why in (
+        (dict(view_pool=1, views=2, view_mode="cosine"), "at least the 2 views"),
+        (dict(view_pool=4), "needs view mode cosine"),
+    ):
+        with pytest.raises(SimViewError, match=why):
+            PrepareConfig(**bad)
+
+
 def test_a_calibration_of_another_memory_is_refused(memory, tmp_path):
     mem, d = memory
     prep = prepare_verification(mem, CFG, RecordingMatcher(mem))
