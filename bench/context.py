@@ -45,7 +45,9 @@ import json
 import logging
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -245,12 +247,15 @@ def verify_on_context(
     matching: str = "lightglue",
     views: int = 3,
     view_pool: int = 0,
+    conditions: Callable[[Any], dict[str, object]] | None = None,
 ) -> tuple[np.ndarray, dict[str, object]]:
     """Selective verification matching context crops, calibrated on the memory's own views.
 
     Every pool query is answered (global ranking, verified when its calibrated confidence is
     low); returns the rankings ((Q, instances) ids) and the calibration and cost. The
-    verification's answers are cached in ``out`` (``verify-<kind>.npz``).
+    verification's answers are cached in ``out`` (``verify-<kind>.npz``). ``conditions``, when
+    given, is called with the calibrated verifier (photo queries, :func:`verify_conditions`);
+    its result is the info's ``conditions``.
     """
     from simview.memory.retrieve import retrieve
     from simview.memory.verification import (
@@ -273,8 +278,11 @@ def verify_on_context(
         tag += f"-v{views}-pool{view_pool}"
     cache = out / f"verify-{tag}.npz"
     info_path = out / f"verify-{tag}.json"
-    if cache.is_file() and info_path.is_file():
-        return np.load(cache)["ids"], json.loads(info_path.read_text())
+    have = cache.is_file() and info_path.is_file()
+    if have:
+        done = json.loads(info_path.read_text())
+        if conditions is None or "conditions" in done:
+            return np.load(cache)["ids"], done
     from simview.verify.keypoints import KeypointMatcher
     from simview.verify.selective import SelectiveVerifier
 
@@ -287,6 +295,10 @@ def verify_on_context(
     (out / f"probes-{tag}.json").write_text(json.dumps(probes) + "\n")
     # the views a query is matched with are the calibration's kind of image too
     ver = SelectiveVerifier(mem, prep.calibration, prep.views, matcher, images)
+    if have:  # only the photo conditions are missing
+        done["conditions"] = conditions(ver) if conditions is not None else {}
+        info_path.write_text(json.dumps(done, indent=1) + "\n")
+        return np.load(cache)["ids"], done
     rk = retrieve(mem, q_obj.astype(np.float32), top_k=1, n_instances=max(cfg.top_n, 5))
     ids = full.copy()
     secs: list[float] = []
@@ -338,10 +350,99 @@ def verify_on_context(
         if secs
         else None,
     }
+    if conditions is not None:
+        info["conditions"] = conditions(ver)
     np.savez(cache, ids=ids)
     info_path.write_text(json.dumps(info, indent=1) + "\n")
     log.info("verification on %s: %s", kind, info)
     return ids, info
+
+
+class _Timed:
+    """A selective verifier that records each answer (its ``verified`` and ``seconds``)."""
+
+    def __init__(self, ver: Any) -> None:
+        self.ver = ver
+        self.cal = ver.cal
+        self.answers: list[Any] = []
+
+    def answer(self, *args: Any, **kw: Any) -> Any:
+        a = self.ver.answer(*args, **kw)
+        self.answers.append(a)
+        return a
+
+
+def verify_conditions(
+    ver: Any,
+    mem: Memory,
+    hw: Path,
+    pool_ids: np.ndarray,
+    cats: dict[int, str],
+    twins: dict[int, int],
+    out: Path,
+    per_instance: int,
+    seed: int,
+) -> dict[str, object]:
+    """Photo queries answered without and with the calibrated verifier ``ver``.
+
+    ``per_instance`` pool queries per goal instance (seeded as the trials), under the query
+    conditions of :mod:`simview.eval.conditions`: the whole rendered goal image, and the phone
+    camera's photo of it (:mod:`simview.observe.phone`, derived once into ``out``) cropped to
+    the target's box and whole. Whole photos are answered by their best region
+    (``crop="auto"``); a verified whole photo is matched with the context crop around that
+    region. Returns per condition: mAP, top-1 and same-category share (all / twins / others),
+    global and verified, the share verified and the verified queries' latency.
+    """
+    from simview.memory.query import answer_queries
+    from simview.observe.phone import PhoneConfig, derive_phone_queries
+
+    rows = np.sort(sample_queries(pool_ids, per_instance, seed))
+    phone = out / "queries-phone"
+    if not (phone / "queries.parquet").is_file():
+        derive_phone_queries(
+            hw / "queries", phone, PhoneConfig(seed=seed), overwrite=True, rows=rows.tolist()
+        )
+    rendered = read_queries(hw / "queries", columns=("image",)).files("image")
+    pt = read_queries(phone, columns=("instance_id", "crop", "image"))
+    if not np.array_equal(pt.array("instance_id", np.int64), pool_ids[rows]):
+        raise RuntimeError(f"{phone} is not the phone photos of these queries")
+    todo = {
+        "rendered-whole": ([str(rendered[int(r)]) for r in rows], "auto"),
+        "phone-crop": ([str(p) for p in pt.files("crop")], "full"),
+        "phone-whole": ([str(p) for p in pt.files("image")], "auto"),
+    }
+    enc = encoding.build_encoder(mem.header.encoder_spec)
+    true = pool_ids[rows]
+    in_set = np.asarray([int(i) in twins for i in true])
+    res: dict[str, object] = {"queries": len(rows), "per_instance": per_instance}
+    for name, (paths, crop) in todo.items():
+        t0 = time.perf_counter()
+        plain = answer_queries(mem, paths, encoder=enc, crop=crop)
+        timed = _Timed(ver)
+        got = answer_queries(mem, paths, encoder=enc, crop=crop, selective=timed)  # type: ignore[arg-type]
+        row: dict[str, object] = {}
+        for label, answers in (("global", plain), ("verified", got)):
+            ranked = np.asarray(
+                [[int(r.instance_id) for r in a.ranking.instances] for a in answers], np.int64
+            )
+            for part, sel in (("all", slice(None)), ("twins", in_set), ("others", ~in_set)):
+                s = score_rankings(true[sel], ranked[sel], cats)
+                row[f"{label}.{part}.map"] = round(s.map, 4)
+                row[f"{label}.{part}.same_category"] = round(s.errors.same_category, 4)
+        secs = [a.seconds for a in timed.answers if a.verified]
+        row["share_verified"] = round(len(secs) / max(1, len(paths)), 4)
+        row["top1_changed"] = sum(
+            a.ranking.instances[0].instance_id != b.ranking.instances[0].instance_id
+            for a, b in zip(plain, got, strict=True)
+        )
+        row["verified_query_ms_median"] = round(1000 * float(np.median(secs)), 1) if secs else None
+        row["verified_query_ms_p90"] = (
+            round(1000 * float(np.percentile(secs, 90)), 1) if secs else None
+        )
+        row["seconds"] = round(time.perf_counter() - t0, 1)
+        log.info("%s: %s", name, row)
+        res[name] = row
+    return res
 
 
 def run_home(
@@ -355,6 +456,7 @@ def run_home(
     verify_memories: tuple[str, ...] = ("simview", "simview-context-ft"),
     verify_matching: str = "lightglue",
     verify_views: tuple[int, int] = (3, 0),
+    verify_photos: int = 0,
 ) -> dict:
     from simview.train.config import FinetuneConfig
     from simview.train.fit import finetune as run_finetune
@@ -492,6 +594,12 @@ def run_home(
             ids, info = verify_on_context(
                 mem, qf, qc, imgs, ctx_obs, vk, w / kind, matching=verify_matching,
                 views=verify_views[0], view_pool=verify_views[1],
+                conditions=None if not verify_photos or vk != "context" else (
+                    lambda ver, mem=mem, kind=kind: verify_conditions(
+                        ver, mem, hw, pool_ids, cats, twins, w / kind, verify_photos,
+                        cfg.queries.seed,
+                    )
+                ),
             )  # fmt: skip
             row = f"verify on {vk}" + (
                 "" if verify_matching == "lightglue" else f" ({verify_matching})"
@@ -656,6 +764,13 @@ def main() -> None:
         default=0,
         help="stored views per instance the matched ones are chosen from (0: all rows)",
     )
+    ap.add_argument(
+        "--verify-photos",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also K queries per goal instance as whole / phone photos, without and with it",
+    )
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
     ap.add_argument("--quick-queries", type=int, default=5)
@@ -692,6 +807,7 @@ def main() -> None:
             tuple(args.verify_memories),
             args.verify_matching,
             (args.verify_views, args.verify_view_pool),
+            args.verify_photos,
         )
         for kind, rows in prev.items():  # rows of other --verify runs stay
             if isinstance(rows, dict) and isinstance(allres[key].get(kind), dict):

@@ -385,7 +385,14 @@ def prepare_verification(
     t0 = time.perf_counter()
     geo = row_geometry(memory)
     rows = choose_views(memory, geo, cfg.view_pool or cfg.views)
-    feats = {int(r): matcher.features(image(int(r))) for v in rows.values() for r in v}
+    stored = sorted(int(r) for v in rows.values() for r in v)
+    if cfg.view_mode == "cosine" and not cfg.view_pool:
+        stored = list(range(len(memory)))  # any row may be a query's nearest view
+    feats: dict[int, Features] = {}
+    for k, r in enumerate(stored):
+        feats[r] = stored_features(matcher.features(image(r)))
+        if (k + 1) % 500 == 0:
+            log.info("verification views described: %d of %d", k + 1, len(stored))
     t1 = time.perf_counter()
     meta: dict[str, Any] = {
         "top_n": cfg.top_n,
@@ -449,6 +456,16 @@ def prepare_verification(
     return PreparedVerification(cal, views, secs, tuple(probes))
 
 
+def stored_features(f: Features) -> Features:
+    """A view's features as stored: descriptors rounded to float16 (half the file).
+
+    The calibration is fitted with the rounded descriptors, so queries and probes see the same
+    stored views (ALIKED descriptors are unit vectors: the rounding moves each by < 5e-4).
+    """
+    d = np.asarray(f.descriptors, np.float32).astype(np.float16).astype(np.float32)
+    return Features(np.asarray(f.keypoints, np.float32), d, f.image_size)
+
+
 def save_verification(mem_dir: Path | str, prepared: PreparedVerification, memory: Memory) -> Path:
     """Store the views' features and the calibration in the memory directory."""
     order = sorted(prepared.views.features)
@@ -459,7 +476,9 @@ def save_verification(mem_dir: Path | str, prepared: PreparedVerification, memor
         "obs_id": np.asarray([int(memory.obs_id[r]) for r in order], np.int64),
         "offsets": off,
         "keypoints": np.concatenate([f.keypoints for f in fs]) if fs else np.zeros((0, 2)),
-        "descriptors": np.concatenate([f.descriptors for f in fs]) if fs else np.zeros((0, dim)),
+        "descriptors": (
+            np.concatenate([f.descriptors for f in fs]) if fs else np.zeros((0, dim))
+        ).astype(np.float16),
         "sizes": np.asarray([f.image_size for f in fs], np.int64).reshape(-1, 2),
     }
     return write_verification(mem_dir, prepared.calibration.to_json(), arrays)
@@ -492,7 +511,7 @@ def load_verifier(
         s, e = int(a["offsets"][v]), int(a["offsets"][v + 1])
         feats[at[int(o)]] = Features(
             a["keypoints"][s:e],
-            a["descriptors"][s:e],
+            np.asarray(a["descriptors"][s:e], np.float32),
             (int(a["sizes"][v][0]), int(a["sizes"][v][1])),
         )
     rows: dict[int, list[int]] = {}

@@ -26,7 +26,7 @@ _VERIFY_ARRAYS = {
     "obs_id": (np.int64, 1),
     "offsets": (np.int64, 1),
     "keypoints": (np.float32, 2),
-    "descriptors": (np.float32, 2),
+    "descriptors": (np.float16, 2),  # float32 in files of before 2026-12-17, still read
     "sizes": (np.int64, 2),
 }
 
@@ -86,7 +86,8 @@ def read_verification(
     except (OSError, ValueError, KeyError) as e:
         raise SimViewError(f"{fp}: unreadable ({e}); re-run the calibration") from None
     for k, (t, nd) in _VERIFY_ARRAYS.items():
-        if arrays[k].ndim != nd or arrays[k].dtype != t:
+        ok = (t, np.float32) if k == "descriptors" else (t,)
+        if arrays[k].ndim != nd or arrays[k].dtype not in ok:
             raise SimViewError(f"{fp}: {k} is {arrays[k].dtype} {arrays[k].shape}; re-run it")
     off = arrays["offsets"]
     v = len(arrays["obs_id"])

@@ -95,6 +95,15 @@ def test_stored_calibration_round_trips_and_old_memories_still_load(memory):
     assert {k: v.tolist() for k, v in ver.views.rows.items()} == {
         k: sorted(v.tolist()) for k, v in prep.views.rows.items()
     }
+    # files written before descriptors were stored as float16 still load, as float32
+    from simview.memory.files import VERIFY_FEATURES
+
+    with np.load(d / VERIFY_FEATURES) as z:
+        old = {k: z[k] for k in z.files}
+    assert old["descriptors"].dtype == np.float16
+    np.savez(d / VERIFY_FEATURES, **(old | {"descriptors": old["descriptors"].astype(np.float32)}))
+    again_ver = load_verifier(d, again, RecordingMatcher(again))
+    assert again_ver is not None and again_ver.views.features.keys() == ver.views.features.keys()
     (d / VERIFY_CALIBRATION).write_text("{not json")
     with pytest.raises(SimViewError, match="not valid JSON"):
         read_verification(d)
@@ -171,8 +180,13 @@ def test_cached_keypoints_equal_fresh_ones(tiny_obs, tmp_path, fake_models):
     for r, f in ver.views.features.items():
         g = fresh.features(load_rgb(str(mem.crop[r])))
         np.testing.assert_array_equal(f.keypoints, g.keypoints)
-        np.testing.assert_array_equal(f.descriptors, g.descriptors)
-        assert f.image_size == g.image_size
+        # stored as float16: exactly the fresh descriptors rounded so (what the fit used too)
+        np.testing.assert_array_equal(f.descriptors, g.descriptors.astype(np.float16))
+        assert f.descriptors.dtype == np.float32 and f.image_size == g.image_size
+        np.testing.assert_allclose(f.descriptors, g.descriptors, atol=5e-4)
+    np.testing.assert_array_equal(
+        prep.views.features[r].descriptors, ver.views.features[r].descriptors
+    )
 
 
 def test_answer_queries_verifies_only_unsure_queries(memory):
