@@ -165,11 +165,14 @@ def _register(args: argparse.Namespace) -> int:
 
         cfg = PrepareConfig(images=args.verify_on, candidates=args.verify_candidates)
         if args.verify_on != "object":
-            # the settings context verification was measured with (docs/verify.md): LightGlue at
-            # 256 px, the candidates' views nearest the query in feature space (diverse views see
-            # other surroundings), 6 probes per instance
+            # the settings context verification was measured with (docs/verify.md): mutual
+            # nearest ALIKED descriptors at 256 px, each candidate's 6 views nearest the query
+            # in feature space (diverse views see other surroundings; every row's keypoints are
+            # stored), 6 probes per instance. LightGlue with 3 views did a little better on the
+            # demo's home-0 (twins' same-class share 0.203 vs 0.215) at 1.4 s a verified query
+            # against 0.17 s.
             cfg = replace(
-                cfg, matching="lightglue", size=256, view_mode="cosine", probes_per_instance=6,
+                cfg, matching="mnn", size=256, view_mode="cosine", views=6, probes_per_instance=6,
                 max_probes=400,
             )  # fmt: skip
         prep = prepare_verification(mem, cfg)

@@ -384,10 +384,14 @@ def prepare_verification(
     matcher = matcher or KeypointMatcher(cfg.keypoint_config())
     t0 = time.perf_counter()
     geo = row_geometry(memory)
-    rows = choose_views(memory, geo, cfg.view_pool or cfg.views)
-    stored = sorted(int(r) for v in rows.values() for r in v)
     if cfg.view_mode == "cosine" and not cfg.view_pool:
-        stored = list(range(len(memory)))  # any row may be a query's nearest view
+        # any row may be a query's nearest view: all are stored, and probes may be any row
+        # (the holdout around a probe's camera keeps it and its neighbours out of its answer)
+        rows, not_probes = _segments(memory), {}
+    else:
+        rows = choose_views(memory, geo, cfg.view_pool or cfg.views)
+        not_probes = rows
+    stored = sorted(int(r) for v in rows.values() for r in v)
     feats: dict[int, Features] = {}
     for k, r in enumerate(stored):
         feats[r] = stored_features(matcher.features(image(r)))
@@ -413,7 +417,7 @@ def prepare_verification(
     )  # fmt: skip
     ver = SelectiveVerifier(memory, unfitted, views, matcher, image)
     same = cfg.candidates == "same-category"
-    probe_rows = choose_probes(memory, rows, cfg.probes_per_instance, cfg.max_probes, same)
+    probe_rows = choose_probes(memory, not_probes, cfg.probes_per_instance, cfg.max_probes, same)
     probes = []
     rows_of = _segments(memory)
     for j, r in enumerate(probe_rows.tolist()):

@@ -133,6 +133,16 @@ def test_a_view_pool_is_stored_and_a_query_matches_its_nearest_views_only(memory
         ranking = retrieve(mem, q[None], top_k=1, n_instances=3)[0]
         ver.answer(np.zeros((8, 8, 3), np.uint8), q, ranking)
     assert not m.seen  # every view matched had its features stored: no image was read
+    # cosine views without a pool: every row is stored (any may be a query's nearest view)
+    prep = prepare_verification(mem, replace(cfg, view_pool=0), RecordingMatcher(mem))
+    assert sorted(prep.views.features) == list(range(len(mem)))
+    save_verification(d, prep, mem)
+    m = RecordingMatcher(mem)
+    ver = load_verifier(d, mem, m)
+    ver = SelectiveVerifier(mem, replace(ver.cal, threshold=2.0), ver.views, m)
+    q = np.asarray(mem.vectors[0], np.float32)
+    ver.answer(np.zeros((8, 8, 3), np.uint8), q, retrieve(mem, q[None], n_instances=3)[0])
+    assert not m.seen
     for bad, why in (
         (dict(view_pool=1, views=2, view_mode="cosine"), "at least the 2 views"),
         (dict(view_pool=4), "needs view mode cosine"),
