@@ -44,6 +44,7 @@ import dataclasses
 import json
 import logging
 import os
+import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -248,6 +249,7 @@ def verify_on_context(
     views: int = 3,
     view_pool: int = 0,
     conditions: Callable[[Any], dict[str, object]] | None = None,
+    context_weight: float = 0.0,
 ) -> tuple[np.ndarray, dict[str, object]]:
     """Selective verification matching context crops, calibrated on the memory's own views.
 
@@ -255,7 +257,11 @@ def verify_on_context(
     low); returns the rankings ((Q, instances) ids) and the calibration and cost. The
     verification's answers are cached in ``out`` (``verify-<kind>.npz``). ``conditions``, when
     given, is called with the calibrated verifier (photo queries, :func:`verify_conditions`);
-    its result is the info's ``conditions``.
+    its result is the info's ``conditions``. With ``context_weight`` w > 0 the pool's global
+    rankings (what is verified, and the order of the rest) are the object + context ranking at
+    that weight (:func:`simview.memory.context.rank_with_context`) instead of object cosine; the
+    calibration's probes are still ranked by object cosine (an experiment: the confidence and
+    combination are fitted on object-cosine scores).
     """
     from simview.memory.retrieve import retrieve
     from simview.memory.verification import (
@@ -269,13 +275,16 @@ def verify_on_context(
         probes_per_instance=probes_per_instance, max_probes=400, view_mode=view_mode,
         views=views, view_pool=view_pool,
     )  # fmt: skip
-    full = rank_with_context(mem, q_obj, q_ctx, 0.0, ranked=len(mem.segment_ids)).ids
+    crank = rank_with_context(mem, q_obj, q_ctx, context_weight, ranked=len(mem.segment_ids))
+    full = crank.ids
     out.mkdir(parents=True, exist_ok=True)
     tag = f"{kind}-{candidates}-p{probes_per_instance}-{view_mode}"
     if matching != "lightglue":  # the first runs' files keep their names
         tag += f"-{matching}"
     if (views, view_pool) != (3, 0):
         tag += f"-v{views}-pool{view_pool}"
+    if context_weight:
+        tag += f"-w{context_weight:g}"
     cache = out / f"verify-{tag}.npz"
     info_path = out / f"verify-{tag}.json"
     have = cache.is_file() and info_path.is_file()
@@ -300,6 +309,8 @@ def verify_on_context(
         info_path.write_text(json.dumps(done, indent=1) + "\n")
         return np.load(cache)["ids"], done
     rk = retrieve(mem, q_obj.astype(np.float32), top_k=1, n_instances=max(cfg.top_n, 5))
+    if context_weight:
+        rk = [_context_ranking(mem, crank, j, max(cfg.top_n, 5)) for j in range(len(rk))]
     ids = full.copy()
     secs: list[float] = []
     parts: dict[str, list[float]] = {
@@ -358,6 +369,27 @@ def verify_on_context(
     return ids, info
 
 
+def _context_ranking(mem: Memory, crank: Any, j: int, n: int) -> Any:
+    """Query ``j``'s first ``n`` instances of a context ranking as a retrieval ``Ranking``."""
+    from simview.memory.retrieve import RankedInstance, Ranking
+
+    inst = []
+    top = (crank.ids[j, :n], crank.scores[j, :n], crank.best_row[j, :n])
+    for iid, sc, row in zip(*top, strict=True):
+        rec = mem.instances.get(int(iid))
+        inst.append(
+            RankedInstance(
+                int(iid),
+                str(rec.category) if rec else "",
+                float(sc),
+                int(mem.obs_id[row]),
+                str(mem.crop[row]),
+                None,
+            )  # fmt: skip
+        )
+    return Ranking(tuple(inst), ())
+
+
 class _Timed:
     """A selective verifier that records each answer (its ``verified`` and ``seconds``)."""
 
@@ -399,6 +431,8 @@ def verify_conditions(
     rows = np.sort(sample_queries(pool_ids, per_instance, seed))
     phone = out / "queries-phone"
     if not (phone / "queries.parquet").is_file():
+        if phone.is_dir():  # a run killed while photographing
+            shutil.rmtree(phone)
         derive_phone_queries(
             hw / "queries", phone, PhoneConfig(seed=seed), overwrite=True, rows=rows.tolist()
         )
@@ -457,6 +491,7 @@ def run_home(
     verify_matching: str = "lightglue",
     verify_views: tuple[int, int] = (3, 0),
     verify_photos: int = 0,
+    verify_with_context: bool = False,
 ) -> dict:
     from simview.train.config import FinetuneConfig
     from simview.train.fit import finetune as run_finetune
@@ -594,6 +629,7 @@ def run_home(
             ids, info = verify_on_context(
                 mem, qf, qc, imgs, ctx_obs, vk, w / kind, matching=verify_matching,
                 views=verify_views[0], view_pool=verify_views[1],
+                context_weight=cal.weight if verify_with_context else 0.0,
                 conditions=None if not verify_photos or vk != "context" else (
                     lambda ver, mem=mem, kind=kind: verify_conditions(
                         ver, mem, hw, pool_ids, cats, twins, w / kind, verify_photos,
@@ -606,6 +642,8 @@ def run_home(
             )
             if verify_views != (3, 0):
                 row += f" ({verify_views[0]} of {verify_views[1] or 'all'} views)"
+            if verify_with_context:
+                row += f" on object + context (w = {cal.weight:g})"
             res[kind][row] = score_ids(
                 ids, pool_ids, cats, twins, cfg.trials, cfg.queries.per_trial, cfg.queries.seed
             ) | {"weight": 0.0, "verification": info}
@@ -771,6 +809,11 @@ def main() -> None:
         metavar="K",
         help="also K queries per goal instance as whole / phone photos, without and with it",
     )
+    ap.add_argument(
+        "--verify-with-context",
+        action="store_true",
+        help="verify the object + context ranking (calibrated weight) instead of object cosine",
+    )
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
     ap.add_argument("--quick-queries", type=int, default=5)
@@ -808,6 +851,7 @@ def main() -> None:
             args.verify_matching,
             (args.verify_views, args.verify_view_pool),
             args.verify_photos,
+            args.verify_with_context,
         )
         for kind, rows in prev.items():  # rows of other --verify runs stay
             if isinstance(rows, dict) and isinstance(allres[key].get(kind), dict):

@@ -23,6 +23,12 @@ Latency of a verified query = its verification wall-clock (query keypoints + pai
 stored views' keypoints are cached). mAP is the paper's
 (:func:`simview.eval.metrics.mean_average_precision`, top-1). Only the crop condition is
 measured here (whole photos / phone-camera queries are not in the demo's stage cache).
+
+Verification on the surroundings (context crops, decided between look-alikes: the setting that
+helps on the demo homes, ``register --verify-on context``) is measured by ``bench/context.py
+--verify context`` instead, which builds the context crops it needs; with ``--verify-photos K``
+it also answers whole rendered photos and the phone camera's photos, cropped and whole, without
+and with it (docs/verify.md).
 """
 
 from __future__ import annotations

@@ -15,7 +15,8 @@ Verification views (:class:`StoredViews`) are chosen once per memory for viewpoi
 verification, and stored with it (:mod:`simview.memory.verification`), so a query pays only its
 own extraction and its pairs. With ``view_mode = "cosine"`` the candidate's views with the highest
 cosine to the query are matched instead: among its ``view_pool`` stored views, or, with no pool,
-among all its rows (features from the matcher's cache, extracted on first use).
+among all its rows (all stored by :func:`~simview.memory.verification.prepare_verification`; a
+row without stored features is described on first use, through the matcher's cache).
 """
 
 from __future__ import annotations
