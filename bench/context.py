@@ -250,6 +250,7 @@ def verify_on_context(
     view_pool: int = 0,
     conditions: Callable[[Any], dict[str, object]] | None = None,
     context_weight: float = 0.0,
+    holdout_radius: float = 0.75,
 ) -> tuple[np.ndarray, dict[str, object]]:
     """Selective verification matching context crops, calibrated on the memory's own views.
 
@@ -261,7 +262,8 @@ def verify_on_context(
     rankings (what is verified, and the order of the rest) are the object + context ranking at
     that weight (:func:`simview.memory.context.rank_with_context`) instead of object cosine; the
     calibration's probes are still ranked by object cosine (an experiment: the confidence and
-    combination are fitted on object-cosine scores).
+    combination are fitted on object-cosine scores). ``holdout_radius``: metres around a probe's
+    camera whose rows are held out (:class:`~simview.memory.verification.PrepareConfig`).
     """
     from simview.memory.retrieve import retrieve
     from simview.memory.verification import (
@@ -273,7 +275,7 @@ def verify_on_context(
     cfg = PrepareConfig(
         images=kind, matching=matching, size=256, candidates=candidates,
         probes_per_instance=probes_per_instance, max_probes=400, view_mode=view_mode,
-        views=views, view_pool=view_pool,
+        views=views, view_pool=view_pool, holdout_radius=holdout_radius,
     )  # fmt: skip
     crank = rank_with_context(mem, q_obj, q_ctx, context_weight, ranked=len(mem.segment_ids))
     full = crank.ids
@@ -285,6 +287,8 @@ def verify_on_context(
         tag += f"-v{views}-pool{view_pool}"
     if context_weight:
         tag += f"-w{context_weight:g}"
+    if holdout_radius != 0.75:
+        tag += f"-r{holdout_radius:g}"
     cache = out / f"verify-{tag}.npz"
     info_path = out / f"verify-{tag}.json"
     have = cache.is_file() and info_path.is_file()
@@ -352,6 +356,7 @@ def verify_on_context(
         "matching": matching,
         "views": views,
         "view_pool": view_pool,
+        "holdout_radius": holdout_radius,
         # per verified query, medians: images described (the query and any view not cached
         # yet) and the seconds of description, matching and the geometric check
         "verified_query_breakdown": {
@@ -492,6 +497,7 @@ def run_home(
     verify_views: tuple[int, int] = (3, 0),
     verify_photos: int = 0,
     verify_with_context: bool = False,
+    verify_holdout: float = 0.75,
 ) -> dict:
     from simview.train.config import FinetuneConfig
     from simview.train.fit import finetune as run_finetune
@@ -630,6 +636,7 @@ def run_home(
                 mem, qf, qc, imgs, ctx_obs, vk, w / kind, matching=verify_matching,
                 views=verify_views[0], view_pool=verify_views[1],
                 context_weight=cal.weight if verify_with_context else 0.0,
+                holdout_radius=verify_holdout,
                 conditions=None if not verify_photos or vk != "context" else (
                     lambda ver, mem=mem, kind=kind: verify_conditions(
                         ver, mem, hw, pool_ids, cats, twins, w / kind, verify_photos,
@@ -644,6 +651,8 @@ def run_home(
                 row += f" ({verify_views[0]} of {verify_views[1] or 'all'} views)"
             if verify_with_context:
                 row += f" on object + context (w = {cal.weight:g})"
+            if verify_holdout != 0.75:
+                row += f" (probes hold out {verify_holdout:g} m)"
             res[kind][row] = score_ids(
                 ids, pool_ids, cats, twins, cfg.trials, cfg.queries.per_trial, cfg.queries.seed
             ) | {"weight": 0.0, "verification": info}
@@ -814,6 +823,13 @@ def main() -> None:
         action="store_true",
         help="verify the object + context ranking (calibrated weight) instead of object cosine",
     )
+    ap.add_argument(
+        "--verify-holdout",
+        type=float,
+        default=0.75,
+        metavar="M",
+        help="metres around a calibration probe's camera whose rows are held out (0.75)",
+    )
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
     ap.add_argument("--quick-queries", type=int, default=5)
@@ -852,6 +868,7 @@ def main() -> None:
             (args.verify_views, args.verify_view_pool),
             args.verify_photos,
             args.verify_with_context,
+            args.verify_holdout,
         )
         for kind, rows in prev.items():  # rows of other --verify runs stay
             if isinstance(rows, dict) and isinstance(allres[key].get(kind), dict):

@@ -160,6 +160,7 @@ def _register(args: argparse.Namespace) -> int:
         from simview.memory.verification import (
             PrepareConfig,
             prepare_verification,
+            query_like_holdout,
             save_verification,
         )
 
@@ -170,10 +171,12 @@ def _register(args: argparse.Namespace) -> int:
             # in feature space (diverse views see other surroundings; every row's keypoints are
             # stored), 6 probes per instance. LightGlue with 3 views did a little better on the
             # demo's home-0 (twins' same-class share 0.203 vs 0.215) at 1.4 s a verified query
-            # against 0.17 s.
+            # against 0.17 s. Probes hold out only their own exploration point (half the grid
+            # spacing): with its neighbours held out too they were much harder than queries and
+            # the calibration switched verification off on every demo home.
             cfg = replace(
                 cfg, matching="mnn", size=256, view_mode="cosine", views=6, probes_per_instance=6,
-                max_probes=400,
+                max_probes=400, holdout_radius=query_like_holdout(mem),
             )  # fmt: skip
         prep = prepare_verification(mem, cfg)
         save_verification(path, prep, mem)

@@ -68,7 +68,8 @@ class PrepareConfig:
         views: stored views per instance.
         probes_per_instance: held-out views per instance used to calibrate.
         max_probes: most probes in all (instances evenly thinned beyond it).
-        holdout_radius: metres around a probe's camera whose rows are held out.
+        holdout_radius: metres around a probe's camera whose rows are held out (0.75: its
+            point and the grid neighbours; :func:`query_like_holdout`: its point only).
         view_mode: ``"diverse"`` or ``"cosine"`` (see :mod:`simview.verify.selective`).
         geometry: ``"auto"`` (homography for planar categories), ``"fundamental"`` or
             ``"homography"``.
@@ -247,6 +248,39 @@ def row_geometry(memory: Memory) -> RowGeometry:
     bearing = np.arctan2(d[:, 1], d[:, 0])
     ext = np.where(np.isnan(ext), 1.0, ext)
     return RowGeometry(cam, bearing, ext)
+
+
+def exploration_spacing(geo: RowGeometry) -> float | None:
+    """The exploration grid's spacing in metres, from where the memory's rows were seen.
+
+    The median, over the distinct camera positions (floor plane, to the millimetre), of the
+    distance to the nearest other one; None with fewer than two positions known.
+    """
+    xz = geo.cam_xz[~np.isnan(geo.cam_xz).any(axis=1)]
+    pts = np.unique(np.round(xz, 3), axis=0)
+    if len(pts) < 2:
+        return None
+    nearest = np.full(len(pts), np.inf)
+    for a in range(0, len(pts), 1024):  # (1024, P) distances at a time
+        d = np.linalg.norm(pts[a : a + 1024, None, :] - pts[None, :, :], axis=2)
+        d[np.arange(len(d)), np.arange(a, a + len(d))] = np.inf
+        nearest[a : a + len(d)] = d.min(axis=1)
+    return float(np.median(nearest))
+
+
+def query_like_holdout(memory: Memory, default: float = 0.75) -> float:
+    """A probe holdout radius that leaves probes no closer views than a query has: half the spacing.
+
+    Rows seen from within half the exploration spacing of a probe's camera are held out: its own
+    exploration point, every heading; its nearest remaining views are one grid step away. A
+    query taken from anywhere in the home is at most ``spacing / sqrt(2)`` from the nearest
+    exploration point (on the demo's home-0, 570 pool queries: median 0.26 m, 90 % within
+    0.45 m, at 0.6 m spacing), so probes are still a little harder than queries, where the
+    0.75 m default (the probe's point and its four neighbours) made them much harder
+    (docs/verify.md). ``default`` when the spacing is unknown.
+    """
+    spacing = exploration_spacing(row_geometry(memory))
+    return default if spacing is None else 0.5 * spacing
 
 
 def _segments(memory: Memory) -> dict[int, np.ndarray]:

@@ -16,7 +16,10 @@ from simview.memory.verification import (
     choose_probes,
     choose_views,
     load_verifier,
+    RowGeometry,
+    exploration_spacing,
     prepare_verification,
+    query_like_holdout,
     row_geometry,
     save_verification,
 )
@@ -82,6 +85,30 @@ def test_probes_are_held_out_around_their_camera(memory):
     assert len(set(probes.tolist())) == len(probes)
     for i, rows in views.items():
         assert set(mem.instance_id[rows].tolist()) == {i}
+
+
+def test_the_query_like_holdout_keeps_only_the_probe_point_out():
+    # a 0.6 m grid, 4 headings per point, one row whose pose is unknown
+    g = np.array([(x * 0.6, z * 0.6) for x in range(4) for z in range(3)], np.float64)
+    cam = np.r_[np.repeat(g, 4, axis=0), [[np.nan, np.nan]]]
+    n = len(cam)
+    geo = RowGeometry(cam, np.zeros(n), np.ones(n))
+    spacing = exploration_spacing(geo)
+    assert spacing == pytest.approx(0.6)
+    r = 0.5 * spacing
+    for row in range(0, n - 1, 5):
+        d = np.linalg.norm(cam - cam[row], axis=1)
+        held = np.flatnonzero(d < r)  # what the probe's holdout removes
+        assert len(held) == 4 and (cam[held] == cam[row]).all()  # its own point, every heading
+    one = RowGeometry(np.zeros((3, 2)), np.zeros(3), np.ones(3))
+    assert exploration_spacing(one) is None  # a single camera position: unknown
+
+
+def test_the_query_like_holdout_of_a_memory_is_half_its_spacing(memory):
+    mem, _ = memory
+    spacing = exploration_spacing(row_geometry(mem))
+    assert spacing is not None and spacing > 0
+    assert query_like_holdout(mem) == pytest.approx(0.5 * spacing)
 
 
 def test_stored_calibration_round_trips_and_old_memories_still_load(memory):
@@ -328,6 +355,8 @@ def test_register_verify_on_context_then_query_a_whole_photo(
     assert "matching context" in capsys.readouterr().out
     got = read_verification(d)
     assert got is not None and got[0]["images"] == "context"
+    # probes held out only their own exploration point
+    assert got[0]["holdout_radius"] == pytest.approx(query_like_holdout(Memory.load(d)))
     frame = str(obs / read_observations(obs, columns=("context",)).values("context")[0])
     assert main(["query", str(d), frame, "--verify", "--json", "--no-goal"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[0])["instance_id"] > 0
