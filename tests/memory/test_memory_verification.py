@@ -13,11 +13,11 @@ from simview.memory.files import VERIFY_CALIBRATION, read_verification
 from simview.memory.store import Memory
 from simview.memory.verification import (
     PrepareConfig,
+    RowGeometry,
     choose_probes,
     choose_views,
-    load_verifier,
-    RowGeometry,
     exploration_spacing,
+    load_verifier,
     prepare_verification,
     query_like_holdout,
     row_geometry,
