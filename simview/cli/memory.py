@@ -169,11 +169,11 @@ def _register(args: argparse.Namespace) -> int:
             # the settings context verification was measured with (docs/verify.md): mutual
             # nearest ALIKED descriptors at 256 px, each candidate's 6 views nearest the query
             # in feature space (diverse views see other surroundings; every row's keypoints are
-            # stored), 6 probes per instance. LightGlue with 3 views did a little better on the
-            # demo's home-0 (twins' same-class share 0.203 vs 0.215) at 1.4 s a verified query
-            # against 0.17 s. Probes hold out only their own exploration point (half the grid
-            # spacing): with its neighbours held out too they were much harder than queries and
-            # the calibration switched verification off on every demo home.
+            # stored), 6 probes per instance; ~0.2 s a verified query, where LightGlue with 3
+            # views took 1.4 s for about the same gain on the demo's home-0. Probes hold out
+            # only their own exploration point (half the grid spacing): with its neighbours
+            # held out too they were much harder than queries and the calibration switched
+            # verification off on homes 0 and 1 of the demo.
             cfg = replace(
                 cfg, matching="mnn", size=256, view_mode="cosine", views=6, probes_per_instance=6,
                 max_probes=400, holdout_radius=query_like_holdout(mem),

@@ -89,8 +89,8 @@ class PrepareConfig:
             another instance in the memory).
         view_pool: with ``view_mode="cosine"``, the viewpoint-diverse views per instance whose
             features are stored and among which a query's ``views`` nearest in cosine are
-            chosen (0: any of the instance's rows, their features extracted on first use — a
-            verified query may then describe several images, docs/verify.md).
+            chosen (0: any of the instance's rows, every row's features then described and
+            stored when the memory is prepared; docs/verify.md).
     """
 
     top_n: int = 3
@@ -420,7 +420,7 @@ def prepare_verification(
     geo = row_geometry(memory)
     if cfg.view_mode == "cosine" and not cfg.view_pool:
         # any row may be a query's nearest view: all are stored, and probes may be any row
-        # (the holdout around a probe's camera keeps it and its neighbours out of its answer)
+        # (the holdout around a probe's camera keeps the rows seen from there out of its answer)
         rows, not_probes = _segments(memory), {}
     else:
         rows = choose_views(memory, geo, cfg.view_pool or cfg.views)

@@ -14,6 +14,7 @@ from simview.memory.store import Memory
 from simview.memory.verification import (
     PrepareConfig,
     RowGeometry,
+    _holdout,
     choose_probes,
     choose_views,
     exploration_spacing,
@@ -95,20 +96,18 @@ def test_the_query_like_holdout_keeps_only_the_probe_point_out():
     geo = RowGeometry(cam, np.zeros(n), np.ones(n))
     spacing = exploration_spacing(geo)
     assert spacing == pytest.approx(0.6)
-    r = 0.5 * spacing
     for row in range(0, n - 1, 5):
-        d = np.linalg.norm(cam - cam[row], axis=1)
-        held = np.flatnonzero(d < r)  # what the probe's holdout removes
+        held = np.flatnonzero(_holdout(geo, row, 0.5 * spacing))  # what the probe loses
         assert len(held) == 4 and (cam[held] == cam[row]).all()  # its own point, every heading
+        assert len(np.flatnonzero(_holdout(geo, row, 0.75))) > 4  # the old radius: neighbours too
     one = RowGeometry(np.zeros((3, 2)), np.zeros(3), np.ones(3))
     assert exploration_spacing(one) is None  # a single camera position: unknown
 
 
 def test_the_query_like_holdout_of_a_memory_is_half_its_spacing(memory):
-    mem, _ = memory
-    spacing = exploration_spacing(row_geometry(mem))
-    assert spacing is not None and spacing > 0
-    assert query_like_holdout(mem) == pytest.approx(0.5 * spacing)
+    mem, _ = memory  # the tiny scene explored on a 1.0 m grid (memory_helpers.tiny_obs)
+    assert exploration_spacing(row_geometry(mem)) == pytest.approx(1.0)
+    assert query_like_holdout(mem) == pytest.approx(0.5)
 
 
 def test_stored_calibration_round_trips_and_old_memories_still_load(memory):
