@@ -251,6 +251,7 @@ def verify_on_context(
     conditions: Callable[[Any], dict[str, object]] | None = None,
     context_weight: float = 0.0,
     holdout_radius: float = 0.75,
+    centre: bool = False,
 ) -> tuple[np.ndarray, dict[str, object]]:
     """Selective verification matching context crops, calibrated on the memory's own views.
 
@@ -264,10 +265,13 @@ def verify_on_context(
     calibration's probes are still ranked by object cosine (an experiment: the confidence and
     combination are fitted on object-cosine scores). ``holdout_radius``: metres around a probe's
     camera whose rows are held out (:class:`~simview.memory.verification.PrepareConfig`).
+    ``centre``: count the inliers joining the two context crops' centres (the objects) as
+    evidence (:attr:`~simview.memory.verification.PrepareConfig.centre_inliers`).
     """
     from simview.memory.retrieve import retrieve
     from simview.memory.verification import (
         PrepareConfig,
+        centre_fraction,
         prepare_verification,
         verification_images,
     )
@@ -275,7 +279,7 @@ def verify_on_context(
     cfg = PrepareConfig(
         images=kind, matching=matching, size=256, candidates=candidates,
         probes_per_instance=probes_per_instance, max_probes=400, view_mode=view_mode,
-        views=views, view_pool=view_pool, holdout_radius=holdout_radius,
+        views=views, view_pool=view_pool, holdout_radius=holdout_radius, centre_inliers=centre,
     )  # fmt: skip
     crank = rank_with_context(mem, q_obj, q_ctx, context_weight, ranked=len(mem.segment_ids))
     full = crank.ids
@@ -289,6 +293,8 @@ def verify_on_context(
         tag += f"-w{context_weight:g}"
     if holdout_radius != 0.75:
         tag += f"-r{holdout_radius:g}"
+    if centre and kind == "context":  # the runs before centre inliers keep their names
+        tag += "-centre"
     cache = out / f"verify-{tag}.npz"
     info_path = out / f"verify-{tag}.json"
     have = cache.is_file() and info_path.is_file()
@@ -302,7 +308,9 @@ def verify_on_context(
     images = verification_images(mem, kind, ctx_obs)
     matcher = KeypointMatcher(cfg.keypoint_config(), cache_dir=out / "keypoints")
     t0 = time.perf_counter()
-    prep = prepare_verification(mem, cfg, matcher, images=images)
+    prep = prepare_verification(
+        mem, cfg, matcher, images=images, centre=centre_fraction(mem, cfg, ctx_obs)
+    )
     prep_s = time.perf_counter() - t0
     probes = [dataclasses.asdict(p) for p in prep.probes]
     (out / f"probes-{tag}.json").write_text(json.dumps(probes) + "\n")
@@ -357,6 +365,7 @@ def verify_on_context(
         "views": views,
         "view_pool": view_pool,
         "holdout_radius": holdout_radius,
+        "centre": cal.centre,
         # per verified query, medians: images described (the query and any view not cached
         # yet) and the seconds of description, matching and the geometric check
         "verified_query_breakdown": {
@@ -498,6 +507,7 @@ def run_home(
     verify_photos: int = 0,
     verify_with_context: bool = False,
     verify_holdout: float = 0.75,
+    verify_centre: bool = False,
 ) -> dict:
     from simview.train.config import FinetuneConfig
     from simview.train.fit import finetune as run_finetune
@@ -636,7 +646,7 @@ def run_home(
                 mem, qf, qc, imgs, ctx_obs, vk, w / kind, matching=verify_matching,
                 views=verify_views[0], view_pool=verify_views[1],
                 context_weight=cal.weight if verify_with_context else 0.0,
-                holdout_radius=verify_holdout,
+                holdout_radius=verify_holdout, centre=verify_centre,
                 conditions=None if not verify_photos or vk != "context" else (
                     lambda ver, mem=mem, kind=kind: verify_conditions(
                         ver, mem, hw, pool_ids, cats, twins, w / kind, verify_photos,
@@ -653,6 +663,8 @@ def run_home(
                 row += f" on object + context (w = {cal.weight:g})"
             if verify_holdout != 0.75:
                 row += f" (probes hold out {verify_holdout:g} m)"
+            if verify_centre and vk == "context":
+                row += " (centre inliers)"
             res[kind][row] = score_ids(
                 ids, pool_ids, cats, twins, cfg.trials, cfg.queries.per_trial, cfg.queries.seed
             ) | {"weight": 0.0, "verification": info}
@@ -830,6 +842,11 @@ def main() -> None:
         metavar="M",
         help="metres around a calibration probe's camera whose rows are held out (0.75)",
     )
+    ap.add_argument(
+        "--verify-centre",
+        action="store_true",
+        help="count the inliers joining the context crops' centres (the objects) as evidence",
+    )
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
     ap.add_argument("--quick-queries", type=int, default=5)
@@ -869,6 +886,7 @@ def main() -> None:
             args.verify_photos,
             args.verify_with_context,
             args.verify_holdout,
+            args.verify_centre,
         )
         for kind, rows in prev.items():  # rows of other --verify runs stay
             if isinstance(rows, dict) and isinstance(allres[key].get(kind), dict):

@@ -172,6 +172,12 @@ def answer_queries(
     """
     decoded = _decode(images)
     paths = [p for p, _ in decoded]
+    with_context = boxes is not None and memory.context is not None
+    if with_context and verify is not None:
+        raise SimViewError(
+            "a memory with context features verifies photos with boxes only selectively: "
+            "register it with --verify-calibrate --verify-on context"
+        )
     # Keypoint verification is an optional extra (torch + LightGlue): imported only when asked.
     if verify is not None:
         from simview.verify.rerank import check_memory_crops
@@ -181,15 +187,13 @@ def answer_queries(
         encoder = memory_encoder(memory, weights)
     else:
         memory.check_encoder(encoder)
-    if boxes is not None and memory.context is not None:
+    if with_context and boxes is not None:
         # A memory with context features: the box's square crop and its context crop.
-        if verify is not None or selective is not None:
-            raise SimViewError("verification of whole-photo queries with boxes is not supported")
         if any(b is None for b in boxes):
             raise SimViewError("a memory with context features needs a box for every photo")
         return _answer_photos(
             memory, images, decoded, boxes, encoder, top_k, n_instances, batch_size, precision,
-            context_weight,
+            context_weight, selective,
         )  # fmt: skip
     t0 = time.perf_counter()
     n_take = n_instances
@@ -280,8 +284,16 @@ def _answer_photos(
     batch_size: int,
     precision: str,
     context_weight: float | None,
+    selective: SelectiveVerifier | None = None,
 ) -> list[QueryAnswer]:
-    """Whole photos with known boxes: object crop, and context when the memory has it."""
+    """Whole photos with known boxes: object crop, and context when the memory has it.
+
+    With ``selective``, the object + context ranking is what is verified: a photo whose
+    confidence (the calibration's model, on the ranking's combined scores) is below the
+    memory's threshold has its same-category head re-ordered by the calibrated evidence of its
+    context crop against each candidate's views (docs/verify.md, "Verification on the object +
+    context ranking").
+    """
     from simview.memory import context as mctx
 
     if len(boxes) != len(decoded):
@@ -292,16 +304,36 @@ def _answer_photos(
     given = [b for b in boxes if b is not None]
     obj, ctx = mctx.photo_views(rgbs, given, factor if factor is not None else 1.0)
     q = encoding.embed(encoder, obj, batch_size=batch_size, precision=precision)
+    n_take = n_instances
+    if selective is not None and n_instances is not None:
+        n_take = max(n_instances, selective.cal.top_n, 2)
+    rankings: Sequence[Ranking | VerifiedRanking]
     if memory.context is None:
-        rankings = retrieve(memory, q, top_k=top_k, n_instances=n_instances, encoder=encoder)
+        rankings = retrieve(memory, q, top_k=top_k, n_instances=n_take, encoder=encoder)
     else:
         qc = encoding.embed(encoder, ctx, batch_size=batch_size, precision=precision)
         w = mctx.calibrate(memory).weight if context_weight is None else context_weight
-        rankings = mctx.retrieve_with_context(
-            memory, q, qc, w, top_k=top_k, n_instances=n_instances
-        )
+        rankings = mctx.retrieve_with_context(memory, q, qc, w, top_k=top_k, n_instances=n_take)
     per = (time.perf_counter() - t0) / max(len(rgbs), 1)
+    seconds = [per] * len(rgbs)
+    if selective is not None:
+        sel = [
+            selective.answer(_verification_view(rgb, box, selective, memory), q[b], rankings[b])
+            for b, (rgb, box) in enumerate(zip(rgbs, given, strict=True))
+        ]
+        seconds = [per + a.seconds for a in sel]
+        rankings = [a.ranking for a in sel]
+    rankings = [_first(r, n_instances) for r in rankings]
     return [
-        QueryAnswer(str(img), r, per, box)
-        for img, r, box in zip(images, rankings, given, strict=True)
+        QueryAnswer(str(img), r, sec, box)
+        for img, r, sec, box in zip(images, rankings, seconds, given, strict=True)
     ]
+
+
+def _first(r: Ranking | VerifiedRanking, n: int | None) -> Ranking | VerifiedRanking:
+    """The ranking with only its first ``n`` instances (all with None)."""
+    if n is None:
+        return r
+    if isinstance(r, Ranking):
+        return replace(r, instances=r.instances[:n])
+    return replace(r, instances=r.instances[:n])

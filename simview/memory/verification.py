@@ -34,6 +34,7 @@ import numpy as np
 from simview.errors import SimViewError
 from simview.memory.files import read_verification, write_verification
 from simview.memory.store import Memory
+from simview.observe.context import DEFAULT_FACTOR
 from simview.observe.table import read_observations
 from simview.verify.calibrate import (
     Logistic,
@@ -91,6 +92,9 @@ class PrepareConfig:
             features are stored and among which a query's ``views`` nearest in cosine are
             chosen (0: any of the instance's rows, every row's features then described and
             stored when the memory is prepared; docs/verify.md).
+        centre_inliers: with ``images="context"``, count each pair's inliers that join the
+            two crops' central squares (the objects) as a fourth piece of evidence
+            (:func:`~simview.verify.selective.centre_inliers`; docs/verify.md).
     """
 
     top_n: int = 3
@@ -107,6 +111,7 @@ class PrepareConfig:
     images: str = "object"
     candidates: str = "all"
     view_pool: int = 0
+    centre_inliers: bool = False
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one line."""
@@ -215,6 +220,28 @@ def verification_images(
         return surroundings(open_rgb(path), box, factor)
 
     return surround
+
+
+def centre_fraction(memory: Memory, cfg: PrepareConfig, obs_dir: Path | str | None = None) -> float:
+    """Where the object is in the images verification matches, as a fraction of their side.
+
+    Context crops (``cfg.images == "context"``) hold the object's square crop in their central
+    1 / factor (:mod:`simview.observe.context`); the factor is read from the observations (the
+    smallest one when they differ, so the square never takes in more than the object). 0 for
+    object crops (the object is the whole crop) and surroundings (the object is blacked out):
+    no centre inliers are counted.
+    """
+    if not cfg.centre_inliers or cfg.images != "context":
+        return 0.0
+    dirs = [Path(s.path) for s in memory.header.sources] if obs_dir is None else [Path(obs_dir)]
+    factors: list[float] = []
+    for d in dirs:
+        t = read_observations(d, columns=("obs_id",), optional=("context_factor",))
+        if "context_factor" in t.column_names:
+            f = t.array("context_factor", np.float64)
+            factors.extend(np.unique(f[np.isfinite(f)]).tolist())
+    factor = min(factors) if factors else DEFAULT_FACTOR
+    return 1.0 / factor if factor > 1.0 else 0.0
 
 
 def row_geometry(memory: Memory) -> RowGeometry:
@@ -394,6 +421,7 @@ def prepare_verification(
     matcher: KeypointMatcher | None = None,
     progress: Callable[[int, int], None] | None = None,
     images: Callable[[int], ImageLike] | None = None,
+    centre: float | None = None,
 ) -> PreparedVerification:
     """Choose views, extract their keypoints, answer held-out views and fit the calibration.
 
@@ -404,6 +432,8 @@ def prepare_verification(
         progress: called with (done, total) after each probe.
         images: memory row → the image matched (default: :func:`verification_images` of
             ``cfg.images`` from the memory's sources).
+        centre: the central-square fraction of the images where inliers are on the object
+            (default: :func:`centre_fraction`).
 
     Returns:
         :class:`PreparedVerification` (see the module docstring); only memory views are used.
@@ -415,6 +445,7 @@ def prepare_verification(
     if cfg.images == "object":
         check_memory_crops(memory)
     image = images or verification_images(memory, cfg.images)
+    centre = centre_fraction(memory, cfg) if centre is None else float(centre)
     matcher = matcher or KeypointMatcher(cfg.keypoint_config())
     t0 = time.perf_counter()
     geo = row_geometry(memory)
@@ -443,10 +474,11 @@ def prepare_verification(
         "images": cfg.images,
         "candidates": cfg.candidates,
         "view_pool": cfg.view_pool,
+        "centre": centre,
     }
     views = StoredViews(rows, feats)
     unfitted = VerifyCalibration(
-        Logistic((0.0, 0.0), 0.0), Logistic((0.0, 0.0, 0.0), 0.0), 0.0, probes=0,
+        Logistic((0.0, 0.0), 0.0), Logistic((0.0, 0.0, 0.0, 0.0), 0.0), 0.0, probes=0,
         accuracy_global=0.0, accuracy_selective=0.0, share_verified=0.0, **meta,
     )  # fmt: skip
     ver = SelectiveVerifier(memory, unfitted, views, matcher, image)
@@ -467,16 +499,17 @@ def prepare_verification(
             continue  # nothing a query like it would verify
         ids, scores = ids[keep], scores[keep]
         fq = matcher.features(image(r))
-        counts, matches, _ = ver.evidence(fq, ids.tolist(), q, _mask(held), cfg.batched)
+        ev = ver.evidence(fq, ids.tolist(), q, _mask(held), cfg.batched)
         probes.append(
             Probe(
                 obs_id=int(memory.obs_id[r]),
                 true_id=true,
                 cand_ids=tuple(int(i) for i in ids),
                 cosines=tuple(float(s) for s in scores[: len(ids)]),
-                inliers=tuple(int(k) for k in counts),
-                matches=tuple(int(k) for k in matches),
+                inliers=tuple(int(k) for k in ev.inliers),
+                matches=tuple(int(k) for k in ev.matches),
                 second=float(scores[1]),
+                centre=tuple(int(k) for k in ev.centre) if centre else (),
             )
         )
         if progress is not None:

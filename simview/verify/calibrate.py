@@ -15,8 +15,13 @@ Then, with labels known because the probe is a memory view:
 
 - **confidence** q = σ(a₀ + a₁·c₁ + a₂·(c₁ − c₂)): P(the global top-1 is right), fitted on
   (c₁, margin, top-1 correct) of every probe;
-- **combination** s = b₁·c + b₂·log(1 + k) + b₃·log(1 + m), with m the LightGlue matches of
-  the same pair before the geometric check: the verified candidates are re-ordered by s (the
+- **combination** s = b₁·c + b₂·log(1 + k) + b₃·log(1 + m) + b₄·log(1 + o), with m the
+  matches of the same pair before the geometric check and o the candidate's *centre inliers*
+  (context images only, else 0): inliers whose ends both lie on the object, the central square
+  of each context crop. Identical objects side by side share their surroundings, and a context
+  crop of one twin matches the other's with many inliers (the same rigid scene); only the
+  inliers that join the two centres say that the candidate is the object in the query's
+  centre (docs/verify.md): the verified candidates are re-ordered by s (the
   logistic model P(candidate is the probe's instance | c, k, m), fitted on every (probe,
   candidate) pair; its intercept does not change the order). All weights are kept ≥ 0 — more
   inliers or matches never lower a candidate — which replaces the hand-set λ and inlier cap;
@@ -44,7 +49,7 @@ from simview.errors import SimViewError
 #: Categories whose instances are (nearly) flat: their pairs are checked with a homography.
 PLANAR_CATEGORIES = frozenset({"tv", "picture", "rug", "mirror", "whiteboard"})
 #: Version of the calibration document written by :meth:`VerifyCalibration.to_json`.
-CALIBRATION_VERSION = 1
+CALIBRATION_VERSION = 2
 
 
 def pair_geometry(category: str, geometry: str) -> str:
@@ -144,6 +149,8 @@ class Probe:
         inliers: (N,) their verification evidence (largest inlier count).
         matches: (N,) LightGlue matches of the same best pairs (before the geometric check).
         second: the global second-best cosine (c₂; −1 when only one instance remained).
+        centre: (N,) their inliers on the object (both ends in the images' central squares,
+            :func:`~simview.verify.selective.centre_inliers`); empty when not counted.
     """
 
     obs_id: int
@@ -153,6 +160,7 @@ class Probe:
     inliers: tuple[int, ...]
     matches: tuple[int, ...]
     second: float
+    centre: tuple[int, ...] = ()
 
 
 def confidence_features(top1: float, top2: float) -> np.ndarray:
@@ -161,19 +169,49 @@ def confidence_features(top1: float, top2: float) -> np.ndarray:
 
 
 def evidence_features(
-    cosines: Sequence[float], inliers: Sequence[int], matches: Sequence[int]
+    cosines: Sequence[float],
+    inliers: Sequence[int],
+    matches: Sequence[int],
+    centre: Sequence[int] | None = None,
 ) -> np.ndarray:
-    """(N, 3) features of the combination model: (c, log(1 + inliers), log(1 + matches))."""
+    """(N, 4) features of the combination model.
+
+    (c, log(1 + inliers), log(1 + matches), log(1 + centre inliers)); the last column is 0
+    when ``centre`` is None or empty (not counted).
+    """
     k = np.maximum(np.asarray(inliers, np.float64), 0.0)
     m = np.maximum(np.asarray(matches, np.float64), 0.0)
-    return np.c_[np.asarray(cosines, np.float64), np.log1p(k), np.log1p(m)]
+    o = np.zeros(len(k)) if centre is None or len(centre) == 0 else np.asarray(centre, np.float64)
+    return np.c_[
+        np.asarray(cosines, np.float64), np.log1p(k), np.log1p(m), np.log1p(np.maximum(o, 0))
+    ]
+
+
+def combined_scores(
+    cosines: Sequence[float],
+    inliers: Sequence[int],
+    matches: Sequence[int],
+    combine: Logistic,
+    centre: Sequence[int] | None = None,
+) -> np.ndarray:
+    """(N,) s = combine.logit of the candidates' evidence.
+
+    A combination with 3 weights (fitted before the centre inliers were counted) leaves them
+    out.
+    """
+    x = evidence_features(cosines, inliers, matches, centre)
+    return combine.logit(x[:, : len(combine.weights)])
 
 
 def combined_order(
-    cosines: Sequence[float], inliers: Sequence[int], matches: Sequence[int], combine: Logistic
+    cosines: Sequence[float],
+    inliers: Sequence[int],
+    matches: Sequence[int],
+    combine: Logistic,
+    centre: Sequence[int] | None = None,
 ) -> np.ndarray:
-    """Order of verified candidates by decreasing s = combine.logit (ties: the global order)."""
-    s = combine.logit(evidence_features(cosines, inliers, matches))
+    """Order of verified candidates by decreasing s (:func:`combined_scores`; ties: as given)."""
+    s = combined_scores(cosines, inliers, matches, combine, centre)
     return np.lexsort((np.arange(len(s)), -s)).astype(np.int64)
 
 
@@ -206,6 +244,9 @@ class VerifyCalibration:
             best other instance of that category, and a query with none is not verified).
         view_pool: with ``view_mode="cosine"``: the views are chosen among the instance's
             ``view_pool`` stored views (0: among all its rows).
+        centre: side of the central square, as a fraction of a verification image's side,
+            where an inlier is on the object (context crops: 1 / their factor; 0: centre
+            inliers not counted).
     """
 
     confidence: Logistic
@@ -226,6 +267,7 @@ class VerifyCalibration:
     images: str = "object"
     candidates: str = "all"
     view_pool: int = 0
+    centre: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         """A JSON document (``verify_calibration.json`` of a memory)."""
@@ -267,6 +309,7 @@ class VerifyCalibration:
                 images=str(d.get("images", "object")),
                 candidates=str(d.get("candidates", "all")),
                 view_pool=int(d.get("view_pool", 0)),
+                centre=float(d.get("centre", 0.0)),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise SimViewError(
@@ -338,12 +381,12 @@ def fit_calibration(probes: Sequence[Probe], **meta: Any) -> VerifyCalibration:
     conf_model = fit_logistic(np.c_[top1, top1 - top2], right_g.astype(float))
     xs, ys = [], []
     for p in probes:
-        xs.append(evidence_features(p.cosines, p.inliers, p.matches))
+        xs.append(evidence_features(p.cosines, p.inliers, p.matches, p.centre))
         ys.append(np.asarray([c == p.true_id for c in p.cand_ids], float))
     combine = fit_logistic(np.concatenate(xs), np.concatenate(ys), nonneg=True)
     right_v = np.asarray(
         [
-            p.cand_ids[int(combined_order(p.cosines, p.inliers, p.matches, combine)[0])]
+            p.cand_ids[int(combined_order(p.cosines, p.inliers, p.matches, combine, p.centre)[0])]
             == p.true_id
             for p in probes
         ]

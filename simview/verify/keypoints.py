@@ -168,10 +168,15 @@ class PairResult:
     Attributes:
         matches: LightGlue matches (after its confidence filter).
         inliers: matches consistent with the geometric model (0 when ``matches < min_matches``).
+        points0: (inliers, 2) float32 the inliers' keypoints in image 0 (resized pixels), or
+            None when not kept.
+        points1: (inliers, 2) float32 the same inliers' keypoints in image 1.
     """
 
     matches: int
     inliers: int
+    points0: np.ndarray | None = field(default=None, compare=False, repr=False)
+    points1: np.ndarray | None = field(default=None, compare=False, repr=False)
 
 
 class Matcher(Protocol):
@@ -187,6 +192,16 @@ def geometric_inliers(
 ) -> int:
     """Count matches consistent with one fundamental matrix (or homography), OpenCV USAC_MAGSAC.
 
+    The count of :func:`geometric_inlier_mask` (see there).
+    """
+    return int(np.count_nonzero(geometric_inlier_mask(p0, p1, cfg, geometry)))
+
+
+def geometric_inlier_mask(
+    p0: np.ndarray, p1: np.ndarray, cfg: KeypointConfig, geometry: str | None = None
+) -> np.ndarray:
+    """Which matches are consistent with one fundamental matrix (or homography), USAC_MAGSAC.
+
     Args:
         p0: (M, 2) float matched points in image 0 (pixels).
         p1: (M, 2) float the corresponding points in image 1.
@@ -194,7 +209,8 @@ def geometric_inliers(
         geometry: ``"fundamental"`` or ``"homography"`` instead of ``cfg.geometry``.
 
     Returns:
-        The inlier count (0 with fewer than ``cfg.min_matches`` matches or no model found).
+        (M,) bool inlier mask (all False with fewer than ``cfg.min_matches`` matches or no
+        model found).
     """
     cv2 = require_cv2()
     a = np.ascontiguousarray(p0, dtype=np.float64).reshape(-1, 2)
@@ -204,8 +220,9 @@ def geometric_inliers(
     geometry = geometry or cfg.geometry
     if geometry not in GEOMETRIES:
         raise ValueError(f"geometry must be one of {GEOMETRIES}, got {geometry!r}")
+    none = np.zeros(len(a), bool)
     if len(a) < max(cfg.min_matches, 8 if geometry == "fundamental" else 4):
-        return 0
+        return none
     try:
         if geometry == "fundamental":
             _, mask = cv2.findFundamentalMat(
@@ -227,8 +244,8 @@ def geometric_inliers(
             )
     except cv2.error as e:  # degenerate configurations
         log.debug("geometric check failed: %s", e)
-        return 0
-    return 0 if mask is None else int(np.count_nonzero(mask))
+        return none
+    return none if mask is None else np.asarray(mask, bool).reshape(-1)[: len(a)]
 
 
 def mutual_nearest(
@@ -478,11 +495,9 @@ class KeypointMatcher:
             self.stats.match_s += t1 - t0
             if len(m) == 0:
                 return PairResult(0, 0)
-            inl = geometric_inliers(
-                f0.keypoints[m[:, 0]], f1.keypoints[m[:, 1]], self.cfg, geometry
-            )
+            res = self._checked(f0, f1, m, geometry)
             self.stats.ransac_s += time.perf_counter() - t1
-            return PairResult(int(len(m)), inl)
+            return res
         self._build()
         t0 = time.perf_counter()
 
@@ -500,9 +515,22 @@ class KeypointMatcher:
         self.stats.match_s += t1 - t0
         if len(m) == 0:
             return PairResult(0, 0)
-        inl = geometric_inliers(f0.keypoints[m[:, 0]], f1.keypoints[m[:, 1]], self.cfg, geometry)
+        res = self._checked(f0, f1, m, geometry)
         self.stats.ransac_s += time.perf_counter() - t1
-        return PairResult(int(len(m)), inl)
+        return res
+
+    def _checked(
+        self, f0: Features, f1: Features, m: np.ndarray, geometry: str | None
+    ) -> PairResult:
+        """The geometric check of matches ``m`` ((M, 2) indices), the inliers' points kept."""
+        p0, p1 = f0.keypoints[m[:, 0]], f1.keypoints[m[:, 1]]
+        mask = geometric_inlier_mask(p0, p1, self.cfg, geometry)
+        return PairResult(
+            int(len(m)),
+            int(np.count_nonzero(mask)),
+            np.asarray(p0[mask], np.float32),
+            np.asarray(p1[mask], np.float32),
+        )
 
     def pair(self, a: ImageLike, b: ImageLike) -> PairResult:
         """Match two images (features of paths, and results of path pairs, are cached)."""
@@ -552,10 +580,7 @@ class KeypointMatcher:
         self.stats.match_s += t1 - t0
         for j, m in zip(live, ms, strict=True):
             if len(m):
-                inl = geometric_inliers(
-                    query.keypoints[m[:, 0]], views[j].keypoints[m[:, 1]], self.cfg, geometries[j]
-                )
-                out[j] = PairResult(int(len(m)), inl)
+                out[j] = self._checked(query, views[j], m, geometries[j])
         self.stats.ransac_s += time.perf_counter() - t1
         return out
 

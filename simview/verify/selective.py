@@ -7,8 +7,9 @@ crop is described once (ALIKED), matched against each of the top ``top_n`` candi
 verification views (LightGlue + a homography for planar categories, a fundamental matrix
 otherwise; a pair's evidence is its inliers beyond the model's minimal sample, since any 8
 matches fit some fundamental matrix), and the candidates are re-ordered by the calibrated
-s = b₁·c + b₂·log(1 + inliers) + b₃·log(1 + matches); the other instances keep their global
-order after them.
+s = b₁·c + b₂·log(1 + inliers) + b₃·log(1 + matches) + b₄·log(1 + centre inliers) (context
+images: the inliers joining the two crops' central squares, where the objects are;
+:func:`centre_inliers`); the other instances keep their global order after them.
 
 Verification views (:class:`StoredViews`) are chosen once per memory for viewpoint diversity
 (:func:`diverse_views`) and their keypoints are computed once, when the memory is prepared for
@@ -31,10 +32,10 @@ import numpy as np
 from simview.verify.calibrate import (
     VerifyCalibration,
     combined_order,
-    evidence_features,
+    combined_scores,
     pair_geometry,
 )
-from simview.verify.keypoints import Features, ImageLike, KeypointMatcher, load_rgb
+from simview.verify.keypoints import Features, ImageLike, KeypointMatcher, PairResult, load_rgb
 from simview.verify.rerank import Memory, VerifiedInstance, VerifiedRanking
 
 
@@ -87,6 +88,48 @@ MINIMAL_SAMPLE = {"fundamental": 8, "homography": 4}
 def excess_inliers(inliers: int, geometry: str) -> int:
     """Inliers beyond the geometric model's minimal sample (0 when not more)."""
     return max(0, int(inliers) - MINIMAL_SAMPLE[geometry])
+
+
+def in_centre(points: np.ndarray, size: tuple[int, int], fraction: float) -> np.ndarray:
+    """(K,) bool: which (x, y) points lie in the central square of an image.
+
+    The square has side ``fraction`` times the image's shorter side, about the image's centre
+    (a context crop at factor f holds its object's square crop in the central 1 / f).
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 2)
+    w, h = float(size[0]), float(size[1])
+    half = 0.5 * fraction * min(w, h)
+    return (np.abs(p[:, 0] - 0.5 * w) <= half) & (np.abs(p[:, 1] - 0.5 * h) <= half)
+
+
+def centre_inliers(pair: PairResult, f0: Features, f1: Features, fraction: float) -> int:
+    """Inliers of a pair whose ends both lie in their images' central squares (:func:`in_centre`).
+
+    0 when ``fraction`` is 0 or the pair kept no inlier points.
+    """
+    if fraction <= 0 or pair.points0 is None or pair.points1 is None or pair.inliers == 0:
+        return 0
+    a = in_centre(pair.points0, f0.image_size, fraction)
+    b = in_centre(pair.points1, f1.image_size, fraction)
+    return int(np.count_nonzero(a & b))
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """What matching a query against its candidates' views found, per candidate.
+
+    Attributes:
+        inliers: the largest excess inliers (:func:`excess_inliers`) with one of its views.
+        matches: that pair's matches.
+        centre: the most centre inliers (:func:`centre_inliers`) with one of its views (0 when
+            the calibration counts none).
+        pairs: image pairs matched in all.
+    """
+
+    inliers: list[int]
+    matches: list[int]
+    centre: list[int]
+    pairs: int
 
 
 @dataclass(frozen=True)
@@ -191,10 +234,11 @@ class SelectiveVerifier:
         qvec: np.ndarray | None = None,
         exclude: Callable[[np.ndarray], np.ndarray] | None = None,
         batched: bool = False,
-    ) -> tuple[list[int], list[int], int]:
-        """Per candidate: largest excess inliers with its views, that pair's matches; pairs.
+    ) -> Evidence:
+        """Per candidate: its best pair's excess inliers and matches, its most centre inliers.
 
-        Excess inliers (:func:`excess_inliers`) discount the matches any model fits.
+        See :class:`Evidence`. Excess inliers (:func:`excess_inliers`) discount the matches
+        any model fits.
         """
         geo = self.cal.geometry
         per: list[np.ndarray] = []
@@ -211,17 +255,23 @@ class SelectiveVerifier:
             res = self.matcher.match_many(query, feats, geoms)
         else:
             res = [self.matcher.match(query, f, g) for f, g in zip(feats, geoms, strict=True)]
-        inl, mat, j = [], [], 0
+        frac = float(self.cal.centre)
+        inl, mat, cen, j = [], [], [], 0
         for rows in per:
+            sl = slice(j, j + len(rows))
             part = [
                 (excess_inliers(p.inliers, g), p.matches)
-                for p, g in zip(res[j : j + len(rows)], geoms[j : j + len(rows)], strict=True)
+                for p, g in zip(res[sl], geoms[sl], strict=True)
+            ]
+            mid = [
+                centre_inliers(p, query, f, frac) for p, f in zip(res[sl], feats[sl], strict=True)
             ]
             j += len(rows)
             best = max(part) if part else (0, 0)
             inl.append(int(best[0]))
             mat.append(int(best[1]))
-        return inl, mat, len(feats)
+            cen.append(max(mid, default=0))
+        return Evidence(inl, mat, cen, len(feats))
 
     def answer(
         self, image: ImageLike, qvec: np.ndarray, ranking: Any, batched: bool = False
@@ -253,12 +303,13 @@ class SelectiveVerifier:
             return SelectiveAnswer(ranking, q, False, 0.0, 0)
         t0 = time.perf_counter()
         fq = self.matcher.features(load_rgb(image))
-        counts, matches, pairs = self.evidence(
+        ev = self.evidence(
             fq, [int(r.instance_id) for r in head], np.asarray(qvec, np.float32), None, batched
         )
+        counts, pairs = ev.inliers, ev.pairs
         cos = [r.score for r in head]
-        order = combined_order(cos, counts, matches, self.cal.combine)
-        s = self.cal.combine.logit(evidence_features(cos, counts, matches))
+        order = combined_order(cos, counts, ev.matches, self.cal.combine, ev.centre)
+        s = combined_scores(cos, counts, ev.matches, self.cal.combine, ev.centre)
         # the verified candidates take their slots in the new order; the others stay put
         new = [_vi(r, -1, float(r.score)) for r in inst]
         for k, j in zip(slots, order.tolist(), strict=True):
@@ -302,9 +353,12 @@ def _segments(memory: Memory) -> dict[int, np.ndarray]:
 
 
 __all__ = [
+    "Evidence",
     "SelectiveAnswer",
     "SelectiveVerifier",
     "StoredViews",
     "candidate_slots",
+    "centre_inliers",
     "diverse_views",
+    "in_centre",
 ]

@@ -238,6 +238,106 @@ def test_answer_whole_photos_with_boxes(tmp_path, fake_models) -> None:
         answer_queries(mem, photos, encoder=enc, boxes=boxes[:1])
 
 
+class ColourMatcher:
+    """Keypoint matcher stand-in: an image's 'features' are its most common colour.
+
+    A pair matches (inliers = matches = 40) when the two images' most common colours agree:
+    context crops of a twin before a blue wall match only views before a blue wall. Records
+    the shape of every array it describes.
+    """
+
+    def __init__(self) -> None:
+        from simview.verify.keypoints import KeypointConfig
+
+        self.cfg = KeypointConfig()
+        self.shapes: list[tuple[int, ...]] = []
+
+    def features(self, image):
+        from simview.verify.keypoints import Features, load_rgb
+
+        rgb = load_rgb(image)
+        self.shapes.append(rgb.shape)
+        px, n = np.unique(rgb.reshape(-1, 3), axis=0, return_counts=True)
+        tag = int(np.dot(px[int(np.argmax(n))], (1, 256, 65536)))
+        return Features(np.zeros((20, 2), np.float32), np.zeros((20, 4), np.float32), (tag, 1))
+
+    def match(self, f0, f1, geometry=None):
+        from simview.verify.keypoints import PairResult
+
+        return PairResult(40, 40) if f0.image_size == f1.image_size else PairResult(0, 0)
+
+    def match_many(self, f0, fs, geometries):
+        return [self.match(f0, f, g) for f, g in zip(fs, geometries, strict=True)]
+
+
+def test_photos_with_boxes_verified_on_the_context_ranking(tmp_path, fake_models) -> None:
+    """A context memory's selective verifier re-orders the object + context ranking of photos.
+
+    With w = 0 the twins tie (the smaller id wins both photos); verifying matches each photo's
+    context crop (not the whole photo) with the twins' stored context crops and picks the one
+    in the same surroundings. Below the threshold nothing is matched.
+    """
+    from dataclasses import replace
+
+    from memory_helpers import make_memory
+
+    from simview.io import write_png
+    from simview.memory import encoding
+    from simview.memory.query import answer_queries
+    from simview.verify.calibrate import Logistic, VerifyCalibration
+    from simview.verify.rerank import VerifyConfig
+    from simview.verify.selective import SelectiveVerifier, StoredViews
+
+    enc = FakeEncoder()
+    rows = []
+    for iid, bg in ((1, (30, 50, 220)), (2, (30, 200, 50))):
+        for at in ((40, 62), (90, 60)):
+            rgb, box = _frame(bg, at)
+            rows.append((iid, crop_square(rgb, square_box(box)), context_crop(rgb, box, 2.0)))
+    inst = np.array([r[0] for r in rows])
+    obj, ctx = enc.features([r[1] for r in rows]), enc.features([r[2] for r in rows])
+    m = make_memory(obj, inst, signature=encoding.signature_of(enc))
+    mem = Memory(
+        replace(m.header, context_factor=2.0), m.vectors, m.obs_id, m.instance_id, m.crop,
+        m.source, m.source_obs_id, m.instances, context=ctx,
+    )  # fmt: skip
+    photos, boxes = [], []
+    for k, bg in enumerate(((30, 200, 50), (30, 50, 220))):
+        rgb, box = _frame(bg, (65, 59))
+        photos.append(write_png(tmp_path / f"q{k}.png", rgb))
+        boxes.append(box)
+    matcher = ColourMatcher()
+    feats = {r: matcher.features(rows[r][2]) for r in range(len(rows))}
+    segs = {int(i): np.flatnonzero(inst == i) for i in (1, 2)}
+
+    def verifier(threshold: float) -> SelectiveVerifier:
+        cal = VerifyCalibration(
+            confidence=Logistic((0.0, 0.0), 0.0), combine=Logistic((1.0, 1.0, 0.0, 0.0), 0.0),
+            threshold=threshold, top_n=3, views=2, view_mode="cosine", geometry="auto",
+            keypoints={}, holdout_radius=0.3, count=len(mem), probes=10, accuracy_global=0.5,
+            accuracy_selective=0.6, share_verified=0.5, images="context",
+        )  # fmt: skip
+        return SelectiveVerifier(mem, cal, StoredViews(segs, feats), matcher)  # type: ignore[arg-type]
+
+    matcher.shapes.clear()
+    ans = answer_queries(
+        mem, photos, encoder=enc, boxes=boxes, context_weight=0.0, selective=verifier(0.9),
+        n_instances=1,
+    )  # fmt: skip
+    assert [a.ranking.best.instance_id for a in ans] == [2, 1]
+    assert all(a.verified for a in ans) and all(len(a.ranking.instances) == 1 for a in ans)
+    assert matcher.shapes == [(60, 60, 3), (60, 60, 3)]  # each photo's context crop
+    # confidence 0.5 is not below a threshold of 0.4: the tie stands, nothing is described
+    matcher.shapes.clear()
+    kept = answer_queries(
+        mem, photos, encoder=enc, boxes=boxes, context_weight=0.0, selective=verifier(0.4)
+    )
+    assert [a.ranking.best.instance_id for a in kept] == [1, 1]
+    assert not any(a.verified for a in kept) and matcher.shapes == []
+    with pytest.raises(SimViewError, match="only selectively"):
+        answer_queries(mem, photos, encoder=enc, boxes=boxes, verify=VerifyConfig())
+
+
 def test_old_memories_and_tables_still_load(tmp_path, fake_models) -> None:
     """A memory whose header predates context features, and appends that need context."""
     import json

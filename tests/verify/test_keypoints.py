@@ -5,6 +5,7 @@ from simview.errors import SimViewError
 from simview.verify.keypoints import (
     KeypointConfig,
     KeypointMatcher,
+    geometric_inlier_mask,
     geometric_inliers,
     padding_mask,
     resize_long_side,
@@ -25,6 +26,9 @@ def test_geometric_inliers_find_the_true_matches(geometry):
     rng = np.random.default_rng(0)
     p, q = _homography_pairs(rng, 60, 40)
     n = geometric_inliers(p, q, KeypointConfig(geometry=geometry, ransac_threshold=1.0))
+    mask = geometric_inlier_mask(p, q, KeypointConfig(geometry=geometry, ransac_threshold=1.0))
+    assert mask.shape == (100,) and mask.dtype == bool and int(mask.sum()) == n
+    assert mask[:60].mean() > 0.95  # the true matches are the inliers
     if geometry == "homography":
         assert 60 <= n <= 62  # the true matches plus at most a chance outlier or two
     else:  # an F matrix explains every homography pair and some outliers near epipolar lines

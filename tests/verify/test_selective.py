@@ -9,7 +9,13 @@ from verify_helpers import make_memory
 from simview.memory.retrieve import retrieve
 from simview.verify.calibrate import Logistic, VerifyCalibration
 from simview.verify.keypoints import Features, KeypointConfig, PairResult
-from simview.verify.selective import SelectiveVerifier, StoredViews, candidate_slots
+from simview.verify.selective import (
+    SelectiveVerifier,
+    StoredViews,
+    candidate_slots,
+    centre_inliers,
+    in_centre,
+)
 
 
 class TagMatcher:
@@ -126,3 +132,18 @@ def test_same_category_probes_calibrate_only_choices_between_look_alikes(tmp_pat
         cats = {mem.instances[i].category for i in p.cand_ids}
         assert len(p.cand_ids) >= 2 and len(cats) == 1
         assert p.second == p.cosines[1]
+
+
+def test_centre_inliers_join_the_two_central_squares():
+    pts = np.array([[128, 128], [64, 64], [63, 128], [200, 100], [191, 191]], np.float32)
+    assert in_centre(pts, (256, 256), 0.5).tolist() == [True, True, False, False, True]
+    # a non-square image: the square is a fraction of the shorter side
+    assert in_centre(np.array([[100, 50]]), (200, 100), 0.5).tolist() == [True]
+    assert in_centre(np.array([[140, 50]]), (200, 100), 0.5).tolist() == [False]
+    f = Features(np.zeros((0, 2), np.float32), np.zeros((0, 4), np.float32), (256, 256))
+    p0 = np.array([[128, 128], [128, 128], [10, 10]], np.float32)
+    p1 = np.array([[120, 130], [250, 10], [128, 128]], np.float32)
+    pair = PairResult(5, 3, p0, p1)
+    assert centre_inliers(pair, f, f, 0.5) == 1  # only the first joins both centres
+    assert centre_inliers(pair, f, f, 0.0) == 0  # not counted
+    assert centre_inliers(PairResult(5, 3), f, f, 0.5) == 0  # no points kept

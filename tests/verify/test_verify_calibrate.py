@@ -1,4 +1,5 @@
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -105,6 +106,33 @@ def test_combined_order_ranks_by_the_logit_and_keeps_ties_in_global_order():
     assert combined_order([0.5, 0.5], [3, 3], [0, 0], m).tolist() == [0, 1]
     m2 = Logistic((1.0, 0.0, 1.0), 0.0)  # matches alone can promote too
     assert combined_order([0.9, 0.8], [0, 0], [0, 100], m2).tolist() == [1, 0]
+
+
+def test_centre_inliers_are_a_fourth_piece_of_evidence_and_old_calibrations_ignore_it():
+    rng = np.random.default_rng(4)
+    probes = []
+    for k in range(40):
+        # twins in one scene: both candidates match the context crop with many inliers; only
+        # the true one's inliers join the two centres
+        right = k % 3 != 0
+        ids = [1, 2] if right else [2, 1]
+        c1 = 0.9 - rng.uniform(0.0, 0.05)
+        mid = [30, 2] if right else [2, 30]
+        p = Probe(0, 1, tuple(ids), (c1, c1 - 0.02), (60, 60), (70, 70), c1 - 0.02, tuple(mid))
+        probes.append(p)
+    cal = fit_calibration(probes, **META)
+    assert len(cal.combine.weights) == 4 and cal.combine.weights[3] > 0
+    assert cal.accuracy_selective > cal.accuracy_global
+    without = fit_calibration([replace(p, centre=()) for p in probes], **META)
+    assert without.combine.weights[3] == 0.0 and without.threshold == 0.0
+    # a calibration written before centre inliers (3 weights, version 1) still reads and ranks
+    doc = cal.to_json()
+    doc["combine"]["weights"] = doc["combine"]["weights"][:3]
+    doc["version"] = 1
+    doc.pop("centre")
+    old = VerifyCalibration.from_json(doc)
+    assert old.centre == 0.0
+    assert combined_order([0.9, 0.8], [0, 50], [0, 0], old.combine, [50, 0]).shape == (2,)
 
 
 def test_planar_categories_get_a_homography():
