@@ -312,7 +312,7 @@ def _answer_photos(
         rankings = retrieve(memory, q, top_k=top_k, n_instances=n_take, encoder=encoder)
     else:
         qc = encoding.embed(encoder, ctx, batch_size=batch_size, precision=precision)
-        w = mctx.calibrate(memory).weight if context_weight is None else context_weight
+        w = _context_weight(memory) if context_weight is None else context_weight
         rankings = mctx.retrieve_with_context(memory, q, qc, w, top_k=top_k, n_instances=n_take)
     per = (time.perf_counter() - t0) / max(len(rgbs), 1)
     seconds = [per] * len(rgbs)
@@ -337,3 +337,19 @@ def _first(r: Ranking | VerifiedRanking, n: int | None) -> Ranking | VerifiedRan
     if isinstance(r, Ranking):
         return replace(r, instances=r.instances[:n])
     return replace(r, instances=r.instances[:n])
+
+
+def _context_weight(memory: Memory) -> float:
+    """The memory's calibrated context weight; 0 (object only) when it cannot be calibrated.
+
+    A memory without two instances of one category has no look-alikes for the calibration to
+    tell apart (:func:`simview.memory.context.calibrate`); its photos are then ranked by the
+    object alone, as without context features.
+    """
+    from simview.memory import context as mctx
+
+    try:
+        return mctx.calibrate(memory).weight
+    except SimViewError as e:
+        log.info("context weight 0 (object only): %s", e)
+        return 0.0

@@ -234,6 +234,10 @@ def test_answer_whole_photos_with_boxes(tmp_path, fake_models) -> None:
     # object only (w = 0): the twins tie and the smaller id wins both
     tie = answer_queries(mem, photos, encoder=enc, boxes=boxes, context_weight=0.0)
     assert [a.ranking.best.instance_id for a in tie] == [1, 1]
+    # no category with two instances here: nothing to calibrate the weight on, object only
+    auto = answer_queries(mem, photos, encoder=enc, boxes=boxes)
+    ids = [[r.instance_id for r in a.ranking.instances] for a in (*auto, *tie)]
+    assert ids[:2] == ids[2:]
     with pytest.raises(SimViewError, match="boxes"):
         answer_queries(mem, photos, encoder=enc, boxes=boxes[:1])
 

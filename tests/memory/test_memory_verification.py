@@ -359,6 +359,19 @@ def test_register_verify_on_context_then_query_a_whole_photo(
     frame = str(obs / read_observations(obs, columns=("context",)).values("context")[0])
     assert main(["query", str(d), frame, "--verify", "--json", "--no-goal"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[0])["instance_id"] > 0
+    # a photo with the object's box: the memory's context features rank it (object + context)
+    # and its selective verifier checks that ranking (it was refused before)
+    assert Memory.load(d).context is not None
+    side = Image.open(frame).size[0]
+    box = f"{side // 4},{side // 4},{3 * side // 4},{3 * side // 4}"
+    assert main(["query", str(d), frame, "--box", box, "--verify", "--json", "--no-goal"]) == 0
+    got = json.loads(capsys.readouterr().out.strip().splitlines()[0])
+    assert got["instance_id"] > 0 and got["region"] == [
+        side // 4,
+        side // 4,
+        3 * side // 4,
+        3 * side // 4,
+    ]
 
 
 def test_a_query_is_matched_with_the_kind_of_image_the_calibration_matched(context_memory):
