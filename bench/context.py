@@ -252,6 +252,7 @@ def verify_on_context(
     context_weight: float = 0.0,
     holdout_radius: float = 0.75,
     centre: bool = False,
+    probes_with_context: bool = False,
 ) -> tuple[np.ndarray, dict[str, object]]:
     """Selective verification matching context crops, calibrated on the memory's own views.
 
@@ -267,6 +268,9 @@ def verify_on_context(
     camera whose rows are held out (:class:`~simview.memory.verification.PrepareConfig`).
     ``centre``: count the inliers joining the two context crops' centres (the objects) as
     evidence (:attr:`~simview.memory.verification.PrepareConfig.centre_inliers`).
+    ``probes_with_context``: the calibration's probes are ranked by the object + context score
+    at ``context_weight`` too (:attr:`~simview.memory.verification.PrepareConfig.context_weight`),
+    as the pool is.
     """
     from simview.memory.retrieve import retrieve
     from simview.memory.verification import (
@@ -280,6 +284,7 @@ def verify_on_context(
         images=kind, matching=matching, size=256, candidates=candidates,
         probes_per_instance=probes_per_instance, max_probes=400, view_mode=view_mode,
         views=views, view_pool=view_pool, holdout_radius=holdout_radius, centre_inliers=centre,
+        context_weight=context_weight if probes_with_context else 0.0,
     )  # fmt: skip
     crank = rank_with_context(mem, q_obj, q_ctx, context_weight, ranked=len(mem.segment_ids))
     full = crank.ids
@@ -295,6 +300,8 @@ def verify_on_context(
         tag += f"-r{holdout_radius:g}"
     if centre and kind == "context":  # the runs before centre inliers keep their names
         tag += "-centre"
+    if probes_with_context and context_weight:
+        tag += "-probesctx"
     cache = out / f"verify-{tag}.npz"
     info_path = out / f"verify-{tag}.json"
     have = cache.is_file() and info_path.is_file()
@@ -508,6 +515,7 @@ def run_home(
     verify_with_context: bool = False,
     verify_holdout: float = 0.75,
     verify_centre: bool = False,
+    verify_probes_with_context: bool = False,
 ) -> dict:
     from simview.train.config import FinetuneConfig
     from simview.train.fit import finetune as run_finetune
@@ -647,6 +655,7 @@ def run_home(
                 views=verify_views[0], view_pool=verify_views[1],
                 context_weight=cal.weight if verify_with_context else 0.0,
                 holdout_radius=verify_holdout, centre=verify_centre,
+                probes_with_context=verify_probes_with_context,
                 conditions=None if not verify_photos or vk != "context" else (
                     lambda ver, mem=mem, kind=kind: verify_conditions(
                         ver, mem, hw, pool_ids, cats, twins, w / kind, verify_photos,
@@ -665,6 +674,8 @@ def run_home(
                 row += f" (probes hold out {verify_holdout:g} m)"
             if verify_centre and vk == "context":
                 row += " (centre inliers)"
+            if verify_probes_with_context and verify_with_context:
+                row += " (probes ranked with context)"
             res[kind][row] = score_ids(
                 ids, pool_ids, cats, twins, cfg.trials, cfg.queries.per_trial, cfg.queries.seed
             ) | {"weight": 0.0, "verification": info}
@@ -847,6 +858,11 @@ def main() -> None:
         action="store_true",
         help="count the inliers joining the context crops' centres (the objects) as evidence",
     )
+    ap.add_argument(
+        "--verify-probes-with-context",
+        action="store_true",
+        help="with --verify-with-context: rank the calibration's probes by object + context too",
+    )
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
     ap.add_argument("--quick-queries", type=int, default=5)
@@ -887,6 +903,7 @@ def main() -> None:
             args.verify_with_context,
             args.verify_holdout,
             args.verify_centre,
+            args.verify_probes_with_context,
         )
         for kind, rows in prev.items():  # rows of other --verify runs stay
             if isinstance(rows, dict) and isinstance(allres[key].get(kind), dict):

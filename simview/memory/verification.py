@@ -92,6 +92,10 @@ class PrepareConfig:
             features are stored and among which a query's ``views`` nearest in cosine are
             chosen (0: any of the instance's rows, every row's features then described and
             stored when the memory is prepared; docs/verify.md).
+        context_weight: with w > 0 (a memory with context features), each probe is ranked by
+            the object + context score at w (:func:`simview.memory.context.context_scores`,
+            its own row's context feature as the query's), as photos with boxes are ranked
+            and then verified (``answer_queries``); 0: by object cosine.
         centre_inliers: with ``images="context"``, count each pair's inliers that join the
             two crops' central squares (the objects) as a fourth piece of evidence
             (:func:`~simview.verify.selective.centre_inliers`; docs/verify.md).
@@ -112,6 +116,7 @@ class PrepareConfig:
     candidates: str = "all"
     view_pool: int = 0
     centre_inliers: bool = False
+    context_weight: float = 0.0
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one line."""
@@ -121,6 +126,8 @@ class PrepareConfig:
             raise SimViewError("views >= 1, probes_per_instance >= 1 and max_probes >= 4 needed")
         if not (self.holdout_radius >= 0 and math.isfinite(self.holdout_radius)):
             raise SimViewError(f"holdout radius must be >= 0 m, got {self.holdout_radius}")
+        if not 0.0 <= self.context_weight <= 1.0:
+            raise SimViewError(f"context weight must be in [0, 1], got {self.context_weight}")
         if self.view_mode not in VIEW_MODES:
             raise SimViewError(f"view mode must be one of {', '.join(VIEW_MODES)}")
         if self.view_pool < 0 or (self.view_pool and self.view_pool < self.views):
@@ -385,12 +392,27 @@ def _mask(held: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def global_top(
-    memory: Memory, q: np.ndarray, held: np.ndarray, n: int
+    memory: Memory,
+    q: np.ndarray,
+    held: np.ndarray,
+    n: int,
+    q_ctx: np.ndarray | None = None,
+    weight: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Max-cosine ranking without the ``held`` rows: (ids (≤n,), scores (all remaining,))."""
-    sims = np.asarray(memory.vectors, np.float32) @ q.astype(np.float32)
-    sims = np.where(held, -np.inf, sims)
-    best = np.maximum.reduceat(sims, memory.segment_starts)
+    """Max-cosine ranking without the ``held`` rows: (ids (≤n,), scores (all remaining,)).
+
+    With ``q_ctx`` and ``weight`` > 0: the object + context score instead
+    (:func:`simview.memory.context.context_scores`).
+    """
+    if q_ctx is not None and weight > 0:
+        from simview.memory.context import context_scores
+
+        m, _ = context_scores(memory, q[None], q_ctx[None], weight, mask=held[None])
+        best = m[0]
+    else:
+        sims = np.asarray(memory.vectors, np.float32) @ q.astype(np.float32)
+        sims = np.where(held, -np.inf, sims)
+        best = np.maximum.reduceat(sims, memory.segment_starts)
     ids = np.asarray(memory.segment_ids, np.int64)
     live = np.isfinite(best)
     ids, best = ids[live], best[live]
@@ -444,6 +466,11 @@ def prepare_verification(
     cfg = cfg or PrepareConfig()
     if cfg.images == "object":
         check_memory_crops(memory)
+    if cfg.context_weight > 0 and memory.context is None:
+        raise SimViewError(
+            "probes ranked with context need a memory with context features "
+            "(explore --context, then register)"
+        )
     image = images or verification_images(memory, cfg.images)
     centre = centre_fraction(memory, cfg) if centre is None else float(centre)
     matcher = matcher or KeypointMatcher(cfg.keypoint_config())
@@ -475,6 +502,7 @@ def prepare_verification(
         "candidates": cfg.candidates,
         "view_pool": cfg.view_pool,
         "centre": centre,
+        "context_weight": cfg.context_weight,
     }
     views = StoredViews(rows, feats)
     unfitted = VerifyCalibration(
@@ -489,7 +517,8 @@ def prepare_verification(
     for j, r in enumerate(probe_rows.tolist()):
         held = _holdout(geo, r, cfg.holdout_radius)
         q = np.asarray(memory.vectors[r], np.float32)
-        ids, scores = global_top(memory, q, held, cfg.top_n)
+        qc = None if memory.context is None else np.asarray(memory.context[r], np.float32)
+        ids, scores = global_top(memory, q, held, cfg.top_n, qc, cfg.context_weight)
         true = int(memory.instance_id[r])
         seg = rows_of[true]
         if len(ids) < 2 or held[seg].all():

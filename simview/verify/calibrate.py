@@ -247,6 +247,8 @@ class VerifyCalibration:
         centre: side of the central square, as a fraction of a verification image's side,
             where an inlier is on the object (context crops: 1 / their factor; 0: centre
             inliers not counted).
+        context_weight: the probes were ranked by the object + context score at this weight
+            (0: by object cosine; docs/verify.md).
     """
 
     confidence: Logistic
@@ -268,6 +270,7 @@ class VerifyCalibration:
     candidates: str = "all"
     view_pool: int = 0
     centre: float = 0.0
+    context_weight: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         """A JSON document (``verify_calibration.json`` of a memory)."""
@@ -310,6 +313,7 @@ class VerifyCalibration:
                 candidates=str(d.get("candidates", "all")),
                 view_pool=int(d.get("view_pool", 0)),
                 centre=float(d.get("centre", 0.0)),
+                context_weight=float(d.get("context_weight", 0.0)),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise SimViewError(

@@ -310,6 +310,38 @@ def test_verification_on_context_reads_only_context_crops(context_memory):
     assert ver is not None and ver.cal.images == "context"
 
 
+def test_probes_can_be_ranked_by_object_and_context_as_photos_with_boxes_are(
+    context_memory, memory
+):
+    from simview.memory.context import context_scores
+    from simview.memory.verification import verification_images
+
+    mem, _, _ = context_memory
+    image = verification_images(mem, "context")
+    m = RecordingMatcher(mem)
+    m.inst = {image(r): int(mem.instance_id[r]) for r in range(len(mem))}
+    cfg = replace(CFG, images="context", context_weight=0.5)
+    prep = prepare_verification(mem, cfg, m)
+    assert prep.calibration.context_weight == 0.5
+    geo = row_geometry(mem)
+    at = {int(o): r for r, o in enumerate(mem.obs_id.tolist())}
+    ids = mem.segment_ids.tolist()
+    for p in prep.probes:
+        r = at[p.obs_id]
+        held = _holdout(geo, r, cfg.holdout_radius)
+        sc, _ = context_scores(
+            mem, np.asarray(mem.vectors[r : r + 1]), np.asarray(mem.context[r : r + 1]), 0.5,
+            mask=held[None],
+        )  # fmt: skip
+        want = [float(sc[0, ids.index(c)]) for c in p.cand_ids]
+        np.testing.assert_allclose(p.cosines, want, rtol=1e-6)  # the combined scores
+    plain, _ = memory
+    with pytest.raises(SimViewError, match="context features"):
+        prepare_verification(plain, replace(CFG, context_weight=0.5), RecordingMatcher(plain))
+    with pytest.raises(SimViewError, match="context weight"):
+        PrepareConfig(context_weight=1.5)
+
+
 def test_surroundings_black_out_the_object_and_a_memory_without_context_is_refused(
     context_memory, memory
 ):
