@@ -36,7 +36,7 @@ from simview.io import output_lock, prepare_out_dir, write_json
 from simview.memory.encoding import build_encoder, signature_of
 from simview.memory.files import load_memory_dir
 from simview.memory.store import Memory
-from simview.models import load_finetuned
+from simview.models import load_finetuned, ort
 from simview.observe.explore import ExploreConfig, explore
 from simview.observe.prune import PruneConfig, Pruner
 from simview.observe.table import ObservationRecord
@@ -246,10 +246,11 @@ def tail_features(encoder: Any, info: TrunkInfo) -> tuple[np.ndarray, np.ndarray
             f"{info.path}; re-register it from the crops (simview register --encoder ...)"
         )
     ids, feats = [], []
+    run = ort.inference(tail)  # ONNX Runtime when installed (simview.models.ort)
     with torch.inference_mode():
         for pid, part in info.iter_parts():
             x = torch.from_numpy(np.array(part, np.float32))  # a copy: the part is mapped read-only
-            f = tail(x.contiguous(memory_format=torch.channels_last)).float()
+            f = run(x.contiguous(memory_format=torch.channels_last)).float()
             feats.append((f / f.norm(dim=1, keepdim=True).clamp_min(1e-12)).numpy())
             ids.append(pid)
     return np.concatenate(ids), np.concatenate(feats)

@@ -15,9 +15,11 @@ import logging
 from collections.abc import Callable
 
 import torch
+from torch import nn
 from tqdm import tqdm
 
 from simview.errors import SimViewError
+from simview.models import ort
 from simview.train.augment import BatchAugment
 
 log = logging.getLogger(__name__)
@@ -109,6 +111,8 @@ def build_bank(
     total = n * size
     bar = tqdm(total=total, desc="bank", unit="view", disable=not progress, leave=False)
     k = 0
+    # the frozen part is only run forward: ONNX Runtime when installed (simview.models.ort)
+    run = ort.inference(frozen) if isinstance(frozen, nn.Module) else frozen
     with torch.inference_mode():
         for a in range(size):
             for s in range(0, n, batch_size):
@@ -120,7 +124,7 @@ def build_bank(
                     dtype=autocast_dtype or torch.float32,
                     enabled=autocast_dtype is not None,
                 ):
-                    h = frozen(x).float()
+                    h = run(x).float()
                 if feats is None:
                     need = total * h[0].numel() * 2
                     if need > max_bytes:
