@@ -3,11 +3,14 @@
 Writes N crops of real photos (skimage, random positions/sizes/aspect ratios, some black-padded
 like observation crops) to a temp dir, then, in the same run and interleaved:
 
-* bare:     ``encoder(x)`` on pre-decoded, pre-normalised channels_last batches,
+* bare:     ``encoder(x)`` (PyTorch) on pre-decoded, pre-normalised channels_last batches,
 * pipeline: ``embed_images(encoder, paths)`` (decode + resize/crop in threads, normalise,
-            forward, L2-normalise).
+            forward, L2-normalise) with PyTorch (``SIMVIEW_ONNXRUNTIME=0``),
+* onnx:     the same ``embed_images`` with ONNX Runtime (:mod:`simview.models.ort`; fp32 only,
+            when installed).
 
-Reports the best images/s of each over ``--repeats`` rounds and pipeline / bare (floor 0.85).
+Reports the best images/s of each over ``--repeats`` rounds, pipeline / bare (floor 0.85) and
+onnx / pipeline (the speed-up of ONNX Runtime, same process, interleaved rounds).
 
     python bench/embed.py [--encoder effnet-lite0] [--n 256] [--precision fp32|bf16|auto|all]
 """
@@ -27,7 +30,7 @@ import numpy as np
 import torch
 from PIL import Image
 
-from simview.models import build_encoder, embed_images, preprocess_image
+from simview.models import build_encoder, embed_images, ort, preprocess_image
 from simview.models.embed import cpu_has_fast_bf16, resolve_precision
 
 
@@ -74,10 +77,18 @@ def bare_rate(enc, batches: list[torch.Tensor], precision: str) -> float:
     return n / (time.perf_counter() - t)
 
 
-def pipe_rate(enc, paths, precision, batch_size, workers) -> float:
-    t = time.perf_counter()
-    embed_images(enc, paths, batch_size=batch_size, precision=precision, workers=workers)
-    return len(paths) / (time.perf_counter() - t)
+def pipe_rate(enc, paths, precision, batch_size, workers, onnx: bool = False) -> float:
+    old = os.environ.get(ort.ENV)
+    os.environ[ort.ENV] = "1" if onnx else "0"
+    try:
+        t = time.perf_counter()
+        embed_images(enc, paths, batch_size=batch_size, precision=precision, workers=workers)
+        return len(paths) / (time.perf_counter() - t)
+    finally:
+        if old is None:
+            os.environ.pop(ort.ENV, None)
+        else:
+            os.environ[ort.ENV] = old
 
 
 def main(argv=None) -> int:
@@ -108,12 +119,19 @@ def main(argv=None) -> int:
         ]
         for prec in precs:
             used = resolve_precision(prec, torch.device("cpu"))
+            onnx = used == "fp32" and ort.available()
             bare_rate(enc, batches[:1], used)  # warm-up
             pipe_rate(enc, paths[: args.batch_size], used, args.batch_size, args.workers)
-            bare, pipe = [], []
-            for _ in range(args.repeats):  # interleaved, so both see the same machine load
+            if onnx:  # the export happens here, not in a timed round
+                pipe_rate(enc, paths[: args.batch_size], used, args.batch_size, args.workers, True)
+            bare, pipe, fast = [], [], []
+            for _ in range(args.repeats):  # interleaved, so all see the same machine load
                 bare.append(bare_rate(enc, batches, used))
                 pipe.append(pipe_rate(enc, paths, used, args.batch_size, args.workers))
+                if onnx:
+                    fast.append(
+                        pipe_rate(enc, paths, used, args.batch_size, args.workers, onnx=True)
+                    )
             r = {
                 "encoder": enc.name,
                 "precision": prec,
@@ -127,12 +145,20 @@ def main(argv=None) -> int:
                 "ratio": round(max(pipe) / max(bare), 3),
                 "bare_all": [round(v, 2) for v in bare],
                 "pipeline_all": [round(v, 2) for v in pipe],
+                "onnx_img_s": round(max(fast), 2) if fast else None,
+                "onnx_speedup": round(max(fast) / max(pipe), 3) if fast else None,
+                "onnx_all": [round(v, 2) for v in fast],
             }
             results.append(r)
             ok = "ok" if r["ratio"] >= args.floor else f"BELOW floor {args.floor}"
             print(
                 f"{enc.name} {prec}->{used}: bare {r['bare_img_s']:.1f} img/s, "
                 f"pipeline {r['pipeline_img_s']:.1f} img/s, ratio {r['ratio']:.3f} ({ok})"
+                + (
+                    f"; onnx {r['onnx_img_s']:.1f} img/s, {r['onnx_speedup']:.2f}x the pipeline"
+                    if fast
+                    else ""
+                )
             )
     info = {
         "cpu_native_bf16": cpu_has_fast_bf16(),
