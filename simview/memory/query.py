@@ -12,7 +12,9 @@ with ``selective`` only unsure queries are re-ranked, by the memory's own calibr
 
 Whole photos: with ``crop="auto"`` (or ``"given"`` and a box per image) the photo is cut into
 regions and each instance scored by its best region (:mod:`simview.memory.photo`); the winning
-region is the answer's ``region``.
+region is the answer's ``region``. A memory with context features ranks photos with boxes by
+object + context (:mod:`simview.memory.context`), and its selective verifier, when given, checks
+that ranking.
 
 Latency: each answer's ``seconds`` is the batch's embedding + retrieval wall-clock divided by the
 number of images, plus, when verifying, that image's own verification wall-clock.
@@ -291,8 +293,8 @@ def _answer_photos(
     With ``selective``, the object + context ranking is what is verified: a photo whose
     confidence (the calibration's model, on the ranking's combined scores) is below the
     memory's threshold has its same-category head re-ordered by the calibrated evidence of its
-    context crop against each candidate's views (docs/verify.md, "Verification on the object +
-    context ranking").
+    context crop against each candidate's views (docs/verify.md, "The object + context ranking,
+    verified").
     """
     from simview.memory import context as mctx
 
