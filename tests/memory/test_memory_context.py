@@ -200,15 +200,18 @@ def _modes() -> tuple[str, ...]:
     return tuple(LIGHTING_MODES)
 
 
-def test_answer_whole_photos_with_boxes(tmp_path, fake_models) -> None:
-    """``answer_queries(boxes=...)``: whole photos with boxes; context picks the right twin."""
+def _twin_photos(tmp_path):
+    """A context memory of two twins (blue / green surroundings, two views each) and two photos.
+
+    Returns (encoder, rows (instance, object crop, context crop), instance ids, memory, photo
+    paths, boxes); photo 0 shows the green twin (2), photo 1 the blue one (1).
+    """
     from dataclasses import replace
 
     from memory_helpers import make_memory
 
     from simview.io import write_png
     from simview.memory import encoding
-    from simview.memory.query import answer_queries
 
     enc = FakeEncoder()
     rows = []
@@ -228,6 +231,15 @@ def test_answer_whole_photos_with_boxes(tmp_path, fake_models) -> None:
         rgb, box = _frame(bg, (65, 59))
         photos.append(write_png(tmp_path / f"q{k}.png", rgb))
         boxes.append(box)
+    return enc, rows, inst, mem, photos, boxes
+
+
+def test_answer_whole_photos_with_boxes(tmp_path, fake_models) -> None:
+    """``answer_queries(boxes=...)``: whole photos with boxes; context picks the right twin."""
+
+    from simview.memory.query import answer_queries
+
+    enc, rows, inst, mem, photos, boxes = _twin_photos(tmp_path)
     ans = answer_queries(mem, photos, encoder=enc, boxes=boxes, context_weight=0.5)
     assert [a.ranking.best.instance_id for a in ans] == [2, 1]
     assert all(len(a.ranking.observations) == 4 for a in ans)
@@ -281,35 +293,13 @@ def test_photos_with_boxes_verified_on_the_context_ranking(tmp_path, fake_models
     context crop (not the whole photo) with the twins' stored context crops and picks the one
     in the same surroundings. Below the threshold nothing is matched.
     """
-    from dataclasses import replace
 
-    from memory_helpers import make_memory
-
-    from simview.io import write_png
-    from simview.memory import encoding
     from simview.memory.query import answer_queries
     from simview.verify.calibrate import Logistic, VerifyCalibration
     from simview.verify.rerank import VerifyConfig
     from simview.verify.selective import SelectiveVerifier, StoredViews
 
-    enc = FakeEncoder()
-    rows = []
-    for iid, bg in ((1, (30, 50, 220)), (2, (30, 200, 50))):
-        for at in ((40, 62), (90, 60)):
-            rgb, box = _frame(bg, at)
-            rows.append((iid, crop_square(rgb, square_box(box)), context_crop(rgb, box, 2.0)))
-    inst = np.array([r[0] for r in rows])
-    obj, ctx = enc.features([r[1] for r in rows]), enc.features([r[2] for r in rows])
-    m = make_memory(obj, inst, signature=encoding.signature_of(enc))
-    mem = Memory(
-        replace(m.header, context_factor=2.0), m.vectors, m.obs_id, m.instance_id, m.crop,
-        m.source, m.source_obs_id, m.instances, context=ctx,
-    )  # fmt: skip
-    photos, boxes = [], []
-    for k, bg in enumerate(((30, 200, 50), (30, 50, 220))):
-        rgb, box = _frame(bg, (65, 59))
-        photos.append(write_png(tmp_path / f"q{k}.png", rgb))
-        boxes.append(box)
+    enc, rows, inst, mem, photos, boxes = _twin_photos(tmp_path)
     matcher = ColourMatcher()
     feats = {r: matcher.features(rows[r][2]) for r in range(len(rows))}
     segs = {int(i): np.flatnonzero(inst == i) for i in (1, 2)}
