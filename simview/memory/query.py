@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import time
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -341,17 +342,28 @@ def _first(r: Ranking | VerifiedRanking, n: int | None) -> Ranking | VerifiedRan
     return replace(r, instances=r.instances[:n])
 
 
+#: Context weights already calibrated in this process, per loaded memory (and its row count).
+_WEIGHTS: weakref.WeakKeyDictionary[Memory, tuple[int, float]] = weakref.WeakKeyDictionary()
+
+
 def _context_weight(memory: Memory) -> float:
     """The memory's calibrated context weight; 0 (object only) when it cannot be calibrated.
 
     A memory without two instances of one category has no look-alikes for the calibration to
     tell apart (:func:`simview.memory.context.calibrate`); its photos are then ranked by the
-    object alone, as without context features.
+    object alone, as without context features. The weight is calibrated once per loaded memory
+    in a process (1.5 s on the demo's home-2, 4,305 rows), so a service answering many photos
+    pays it once.
     """
     from simview.memory import context as mctx
 
+    got = _WEIGHTS.get(memory)
+    if got is not None and got[0] == len(memory):
+        return got[1]
     try:
-        return mctx.calibrate(memory).weight
+        w = mctx.calibrate(memory).weight
     except SimViewError as e:
         log.info("context weight 0 (object only): %s", e)
-        return 0.0
+        w = 0.0
+    _WEIGHTS[memory] = (len(memory), w)
+    return w

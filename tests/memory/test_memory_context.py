@@ -234,7 +234,7 @@ def _twin_photos(tmp_path):
     return enc, rows, inst, mem, photos, boxes
 
 
-def test_answer_whole_photos_with_boxes(tmp_path, fake_models) -> None:
+def test_answer_whole_photos_with_boxes(tmp_path, fake_models, monkeypatch) -> None:
     """``answer_queries(boxes=...)``: whole photos with boxes; context picks the right twin."""
 
     from simview.memory.query import answer_queries
@@ -247,7 +247,12 @@ def test_answer_whole_photos_with_boxes(tmp_path, fake_models) -> None:
     tie = answer_queries(mem, photos, encoder=enc, boxes=boxes, context_weight=0.0)
     assert [a.ranking.best.instance_id for a in tie] == [1, 1]
     # no category with two instances here: nothing to calibrate the weight on, object only
+    calls = []
+    real = mctx.calibrate
+    monkeypatch.setattr(mctx, "calibrate", lambda m, **kw: calls.append(1) or real(m, **kw))
     auto = answer_queries(mem, photos, encoder=enc, boxes=boxes)
+    assert answer_queries(mem, photos[:1], encoder=enc, boxes=boxes[:1])  # calibrated once
+    assert len(calls) == 1
     ids = [[r.instance_id for r in a.ranking.instances] for a in (*auto, *tie)]
     assert ids[:2] == ids[2:]
     with pytest.raises(SimViewError, match="boxes"):
