@@ -104,7 +104,8 @@ def run_home(base: Path, bench: Path, out: Path, home: str, factor: float) -> di
     weight = json.loads((bench / "results.json").read_text())[f"{home}@{factor:g}"]["simview"][
         "calibration"
     ]["weight"]
-    tag = f"context-same-category-p6-cosine-mnn-v6-pool0-w{weight:g}-r0.3"
+    # the bench/context.py run's file: its calibrated weight and holdout (0.3 m on the demo)
+    tag = f"context-same-category-p6-cosine-mnn-v6-pool0-w{weight:g}-r{cfg.holdout_radius:g}"
     ref = np.load(bench / f"f{factor:g}" / home / "simview" / f"verify-{tag}.npz")["ids"]
     scene = load_scene(base / "homes" / home)
     cats = {i: ins.category for i, ins in scene.instances.items()}

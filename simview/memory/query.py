@@ -337,9 +337,7 @@ def _first(r: Ranking | VerifiedRanking, n: int | None) -> Ranking | VerifiedRan
     """The ranking with only its first ``n`` instances (all with None)."""
     if n is None:
         return r
-    if isinstance(r, Ranking):
-        return replace(r, instances=r.instances[:n])
-    return replace(r, instances=r.instances[:n])
+    return replace(r, instances=r.instances[:n])  # type: ignore[arg-type]  # same field in both
 
 
 #: Context weights already calibrated in this process, per loaded memory (and its row count).

@@ -3,9 +3,9 @@
 Registering, building a fine-tuning bank and answering queries run an encoder (or its frozen
 trunk, or its trained tail) forward only, in fp32 on the CPU. Eager PyTorch runs
 EfficientNet-Lite0's depthwise convolutions far below what this CPU can do; the same module
-exported to ONNX and run by ONNX Runtime's CPU provider embedded 51 images/s on one thread
-where PyTorch did 18 (87 vs 22 on two threads; 2-core AMD EPYC, AVX2, batch 64, 224 px), with
-features within 1e-5 of PyTorch's (docs/benchmarks.md, "Embedding").
+exported to ONNX and run by ONNX Runtime's CPU provider embedded 55.1 crops/s from PNG files on
+one thread where PyTorch did 16.1 (90.1 vs 27.5 on two threads; 2-core AMD EPYC, AVX2, batch 64,
+``bench/embed.py``), with features within 1e-5 of PyTorch's (docs/benchmarks.md, "Embedding").
 
 :func:`inference` returns what to call instead of the module: an ONNX Runtime session made
 from the module (exported once per module, input shape and thread count, and again when its

@@ -17,11 +17,12 @@ Then, with labels known because the probe is a memory view:
   (c₁, margin, top-1 correct) of every probe;
 - **combination** s = b₁·c + b₂·log(1 + k) + b₃·log(1 + m) + b₄·log(1 + o), with m the
   matches of the same pair before the geometric check and o the candidate's *centre inliers*
-  (context images only, else 0): inliers whose ends both lie on the object, the central square
-  of each context crop. Identical objects side by side share their surroundings, and a context
-  crop of one twin matches the other's with many inliers (the same rigid scene); only the
-  inliers that join the two centres say that the candidate is the object in the query's
-  centre (docs/verify.md): the verified candidates are re-ordered by s (the
+  when they are counted (context images with ``PrepareConfig.centre_inliers``, off by default;
+  else o = 0 and b₄ = 0): inliers whose ends both lie on the object, the central square of
+  each context crop. Identical objects side by side share their surroundings, and a context
+  crop of one twin matches the other's with many inliers (the same rigid scene); the inliers
+  that join the two centres were meant to tell them apart — measured mixed on the demo homes
+  (docs/verify.md), hence off: the verified candidates are re-ordered by s (the
   logistic model P(candidate is the probe's instance | c, k, m), fitted on every (probe,
   candidate) pair; its intercept does not change the order). All weights are kept ≥ 0 — more
   inliers or matches never lower a candidate — which replaces the hand-set λ and inlier cap;

@@ -7,9 +7,10 @@ crop is described once (ALIKED), matched against each of the top ``top_n`` candi
 verification views (LightGlue + a homography for planar categories, a fundamental matrix
 otherwise; a pair's evidence is its inliers beyond the model's minimal sample, since any 8
 matches fit some fundamental matrix), and the candidates are re-ordered by the calibrated
-s = b₁·c + b₂·log(1 + inliers) + b₃·log(1 + matches) + b₄·log(1 + centre inliers) (context
-images: the inliers joining the two crops' central squares, where the objects are;
-:func:`centre_inliers`); the other instances keep their global order after them.
+s = b₁·c + b₂·log(1 + inliers) + b₃·log(1 + matches) + b₄·log(1 + centre inliers) (the inliers
+joining the two context crops' central squares, where the objects are, :func:`centre_inliers`;
+counted only when the calibration asks for them, off by default); the other instances keep
+their global order after them.
 
 Verification views (:class:`StoredViews`) are chosen once per memory for viewpoint diversity
 (:func:`diverse_views`) and their keypoints are computed once, when the memory is prepared for

@@ -88,6 +88,7 @@ def test_an_encoder_embeds_the_same_with_and_without_onnx_runtime(monkeypatch, t
     rng = np.random.default_rng(0)
     crops = [rng.integers(0, 255, (40 + 9 * k, 50, 3), dtype=np.uint8) for k in range(6)]
     fast = embed_images(enc, crops, batch_size=4, precision="fp32")
+    assert ort._sessions.get(enc)  # ONNX Runtime ran it, not a silent fallback
     monkeypatch.setenv(ort.ENV, "0")
     slow = embed_images(enc, crops, batch_size=4, precision="fp32")
     assert np.abs(fast - slow).max() < 1e-4
