@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
@@ -24,6 +25,7 @@ from simview.render.lighting import (
     ceiling_lights,
     light_shade,
 )
+from simview.render.shading import SHADOW_STRIDE, AlbedoTables, LightTables, shade_rooms
 from simview.scene.types import Scene
 
 #: Default light direction (world, towards the light) for Lambert shading.
@@ -96,7 +98,8 @@ class Renderer:
 
     - ``"directional"``: two-sided Lambert with one fixed directional light plus ambient;
     - ``"rooms"``: ceiling point lights with shadow rays plus ambient
-      (:mod:`simview.render.lighting`); about one extra occlusion query per light per frame;
+      (:mod:`simview.render.lighting`), coloured by the compiled pass of
+      :mod:`simview.render.shading` (shadow rays at anchor pixels every ``shadow_stride``);
     - ``"none"``: albedo only.
 
     Args:
@@ -109,6 +112,8 @@ class Renderer:
             :func:`~simview.render.lighting.ceiling_lights` of the scene.
         photo: per-frame exposure and white-balance variation, applied (in lit modes) to frames
             rendered with a ``seed``; None (default) for none.
+        shadow_stride: anchor spacing of the ``"rooms"`` shadow rays in pixels
+            (:mod:`simview.render.shading`; 1 traces every pixel's own).
     """
 
     def __init__(
@@ -120,6 +125,7 @@ class Renderer:
         ambient: float | None = None,
         lights: Sequence[PointLight] | None = None,
         photo: PhotoVariation | None = None,
+        shadow_stride: int = SHADOW_STRIDE,
     ) -> None:
         if lighting not in LIGHTING_MODES:
             raise SimViewError(
@@ -132,6 +138,9 @@ class Renderer:
             ambient = ROOM_AMBIENT if self.lighting == "rooms" else 0.45
         self.ambient = float(ambient)
         self.photo = photo
+        if not (isinstance(shadow_stride, int) and shadow_stride >= 1):
+            raise SimViewError(f"shadow stride must be an integer >= 1, got {shadow_stride!r}")
+        self.shadow_stride = shadow_stride
         self._emb = rtcs.EmbreeScene()
         verts = np.ascontiguousarray(scene.vertices, dtype=np.float32)
         faces = np.ascontiguousarray(scene.faces, dtype=np.int32)
@@ -206,6 +215,17 @@ class Renderer:
             self.lights = tuple(
                 lights if lights is not None else ceiling_lights(scene, self.cast_distances)
             )
+            self._light_tables = LightTables(self.lights)
+            tex = self._has_tex
+            self._albedo_tables = AlbedoTables(
+                self._face_color,
+                self._face_kind,
+                self._tex_tab if tex else None,
+                self._tex_base if tex else None,
+                self._tex_w if tex else None,
+                self._texels if tex else None,
+                self._vc_tab if self._has_vc else None,
+            )
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
         """Cast rays.
@@ -258,10 +278,18 @@ class Renderer:
 
     def _world_rays(self, cam: Camera, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
         """(H*W, 3) world ray directions and (H*W,) cosines to the optical axis."""
+        dirs, _, cos = self._posed_rays(cam, pose)
+        return dirs, cos
+
+    def _posed_rays(self, cam: Camera, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World ray directions (H*W, 3), origins (H*W, 3) and cosines to the optical axis."""
         dirs_cam, cos = self._camera_rays(cam)
         rot = quat_to_matrix(pose.rotation).astype(np.float32)
-        # (N, 3) @ (3, 3) without BLAS: multithreaded BLAS is slower than this on tiny inner dims
-        return np.einsum("nj,ij->ni", dirs_cam, rot), cos
+        n = len(dirs_cam)
+        dirs = np.empty((n, 3), np.float32)  # NumPy's allocations: numba's cost page faults
+        origins = np.empty((n, 3), np.float32)
+        _rotate(dirs_cam, rot, np.asarray(pose.position, np.float32), dirs, origins)
+        return dirs, origins, cos
 
     def cast_camera(self, cam: Camera, pose: Pose) -> tuple[Hits, np.ndarray]:
         """Cast one ray per pixel.
@@ -270,11 +298,15 @@ class Renderer:
             (hits over H*W pixels in row-major order, (H*W,) float32 cosine between each ray and
             the optical axis, which turns ray distance into z-depth).
         """
-        dirs, cos = self._world_rays(cam, pose)
-        return self.cast(np.asarray(pose.position, np.float32)[None, :], dirs), cos
+        dirs, origins, cos = self._posed_rays(cam, pose)
+        return self.cast(origins, dirs), cos
 
     def room_shade(self, hits: Hits, origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        """(N,) float32 shade of the ceiling lights at each hit (0 where nothing was hit)."""
+        """(N,) float32 shade of the ceiling lights at each hit (0 where nothing was hit).
+
+        The NumPy reference of the compiled pass (every hit traces its own shadow rays); frames
+        are coloured by :func:`simview.render.shading.shade_rooms`, which tests compare with it.
+        """
         shade = np.zeros(len(hits.face), np.float32)
         idx = np.flatnonzero(hits.face >= 0)
         if not len(idx):
@@ -321,9 +353,9 @@ class Renderer:
 
     def trace(self, cam: Camera, pose: Pose) -> Traced:
         """Cast one frame's rays: depth, ids and faces now, colour later with :meth:`colour`."""
-        dirs, cos = self._world_rays(cam, pose)
+        dirs, origins, cos = self._posed_rays(cam, pose)
         origin = np.asarray(pose.position, np.float32)
-        hits = self.cast(origin[None, :], dirs)
+        hits = self.cast(origins, dirs)
         h, w = cam.height, cam.width
         return Traced(
             hits=hits,
@@ -352,6 +384,8 @@ class Renderer:
         h, w = traced.depth.shape
         hits = traced.hits
         sel = None if mask is None else np.flatnonzero(np.asarray(mask, bool).reshape(-1))
+        if self.lighting == "rooms":
+            return self._colour_rooms(traced, seed, sel)
         if sel is not None:
             hits = Hits(hits.t[sel], hits.face[sel], hits.bary[sel])
         rgb = self.albedo(hits)
@@ -362,13 +396,28 @@ class Renderer:
             shade16 = self._face_shade16[hits.face]
             rgb = ((rgb * shade16[:, None] + 128) >> 8).astype(np.uint8)  # <= 255 * 256 + 128
         elif self.shading:
-            if self.lighting == "rooms":
-                dirs = traced.directions if sel is None else traced.directions[sel]
-                shade = self.room_shade(hits, traced.origin, dirs)
-            else:
-                shade = self._face_shade[hits.face]
+            shade = self._face_shade[hits.face]
             g = shade[:, None] if gain is None else shade[:, None] * gain[None, :]
             rgb = np.minimum(rgb * g + 0.5, 255.0).astype(np.uint8)
+        if sel is None:
+            return rgb.reshape(h, w, 3)
+        out = np.zeros((h * w, 3), np.uint8)
+        out[sel] = rgb
+        return out.reshape(h, w, 3)
+
+    def _colour_rooms(
+        self, traced: Traced, seed: int | Sequence[int] | None, sel: np.ndarray | None
+    ) -> np.ndarray:
+        """:meth:`colour` in ``"rooms"`` lighting: the compiled pass on the selected pixels."""
+        h, w = traced.depth.shape
+        hits = traced.hits
+        pixels = np.arange(h * w, dtype=np.int64) if sel is None else sel.astype(np.int64)
+        gain = None if self.photo is None or seed is None else self.photo.factors(seed)
+        rgb = shade_rooms(
+            hits.face, hits.t, hits.bary, traced.directions, traced.origin, pixels, w, h,
+            self._face_normal, self._face_instance, self._albedo_tables, self._light_tables,
+            self.ambient, gain, self.occluded, self.shadow_stride,
+        )  # fmt: skip
         if sel is None:
             return rgb.reshape(h, w, 3)
         out = np.zeros((h * w, 3), np.uint8)
@@ -394,3 +443,17 @@ class Renderer:
         """(H, W) int32 instance ids only (no colour work)."""
         hits, _ = self.cast_camera(cam, pose)
         return self._face_instance[hits.face].reshape(cam.height, cam.width)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rotate(dirs_cam, rot, origin, dirs, origins):  # noqa: ANN001, ANN202
+    """Fills ``dirs`` = dirs_cam @ rot.T and the (N, 3) ``origins`` Embree takes.
+
+    In float32, summed as NumPy's einsum sums them; one pass over the rays.
+    """
+    n = len(dirs_cam)
+    for k in range(n):
+        a, b, c = dirs_cam[k, 0], dirs_cam[k, 1], dirs_cam[k, 2]
+        for i in range(3):
+            dirs[k, i] = a * rot[i, 0] + b * rot[i, 1] + c * rot[i, 2]
+            origins[k, i] = origin[i]
