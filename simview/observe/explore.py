@@ -225,15 +225,20 @@ def frame_seed(cfg: ExploreConfig, frame_id: int) -> tuple[int, int]:
 _W: dict[str, object] = {}
 
 
-def _init_worker(scene: Scene, cfg: ExploreConfig, out_dir: Path) -> None:
+def _init_worker(scene: Scene, cfg: ExploreConfig, out_dir: Path, pixels: bool = False) -> None:
     _W["renderer"] = explore_renderer(scene, cfg)
+    _W["pixels"] = pixels
     _W["cats"] = {i: ins.category for i, ins in scene.instances.items()}
     _W["cfg"] = cfg
     _W["cam"] = Camera(cfg.width, cfg.height, cfg.hfov)
     _W["dir"] = out_dir
 
 
-def _do_frame(task: FrameTask) -> list[ObservationRecord]:
+#: One frame's rows, and its crops' pixels (as their PNGs hold them) when asked for.
+FrameResult = tuple[list[ObservationRecord], list[np.ndarray] | None]
+
+
+def _do_frame(task: FrameTask) -> FrameResult:
     r = _W["renderer"]
     cfg = _W["cfg"]
     cam = _W["cam"]
@@ -242,8 +247,9 @@ def _do_frame(task: FrameTask) -> list[ObservationRecord]:
     assert isinstance(out_dir, Path)
     traced = r.trace(cam, task.pose)
     dets = detect(traced.instance, _W["cats"], cfg.crops)  # type: ignore[arg-type]
+    pixels: list[np.ndarray] | None = [] if _W.get("pixels") else None
     if not dets:
-        return []
+        return [], pixels
     # colour (the costly part when lit) only the pixels the crops read
     mask = np.zeros(traced.instance.shape, bool)
     for det in dets:
@@ -253,7 +259,10 @@ def _do_frame(task: FrameTask) -> list[ObservationRecord]:
     recs = []
     for det in dets:
         rel = f"crops/{task.frame_id:06d}_{det.instance_id}.png"
-        write_png(out_dir / rel, crop_square(rgb, det.square), cfg.compress_level)
+        crop = crop_square(rgb, det.square)
+        write_png(out_dir / rel, crop, cfg.compress_level)
+        if pixels is not None:
+            pixels.append(crop)
         ctx = None
         if cfg.context is not None:
             ctx = f"context/{task.frame_id:06d}_{det.instance_id}.png"
@@ -277,15 +286,15 @@ def _do_frame(task: FrameTask) -> list[ObservationRecord]:
                 context_factor=cfg.context,
             )
         )
-    return recs
+    return recs, pixels
 
 
 def _run_frames(
-    scene: Scene, tasks: list[FrameTask], cfg: ExploreConfig, out_dir: Path
-) -> Iterator[list[ObservationRecord]]:
-    """Per-frame records in task order, from ``cfg.workers`` processes."""
+    scene: Scene, tasks: list[FrameTask], cfg: ExploreConfig, out_dir: Path, pixels: bool
+) -> Iterator[FrameResult]:
+    """Per-frame records (and crop pixels if ``pixels``) in task order, from the workers."""
     if cfg.workers == 1 or len(tasks) < 2 * cfg.workers:
-        _init_worker(scene, cfg, out_dir)
+        _init_worker(scene, cfg, out_dir, pixels)
         try:
             for t in tasks:
                 yield _do_frame(t)
@@ -298,7 +307,7 @@ def _run_frames(
         tasks,
         workers=cfg.workers,
         initializer=_init_worker,
-        initargs=(scene, cfg, out_dir),
+        initargs=(scene, cfg, out_dir, pixels),
         chunksize=chunk,
     )
 
@@ -315,7 +324,7 @@ def explore(
     overwrite: bool = False,
     progress: bool = False,
     free_space: FreeSpace | Sequence[FreeSpace] | None = None,
-    on_frame: Callable[[Path, list[ObservationRecord]], None] | None = None,
+    on_frame: Callable[[Path, list[ObservationRecord], list[np.ndarray]], None] | None = None,
 ) -> ExploreResult:
     """Explore a scene and write an observation directory (see docs/contracts.md).
 
@@ -328,9 +337,10 @@ def explore(
         progress: show a tqdm progress bar.
         free_space: a precomputed map, or one per floor (else every floor's, computed with
             ``cfg.free_space``).
-        on_frame: called in this process with (the directory being written, the frame's rows)
-            after each frame, in frame order, once its crops are on disk (the rows' obs_ids are
-            their running count); ``simview pipeline`` embeds crops from it as they come.
+        on_frame: called in this process with (the directory being written, the frame's rows,
+            their crops' pixels as the PNGs hold them) after each frame, in frame order, once its
+            crops are on disk (the rows' obs_ids are their running count); ``simview pipeline``
+            embeds crops from it as they come, without reading the PNGs back.
 
     Returns:
         :class:`ExploreResult`.
@@ -382,10 +392,11 @@ def explore(
             total=len(tasks), unit="frame", desc="explore", disable=not progress, leave=False
         )
         try:
-            for recs in _run_frames(scene, tasks, cfg, out):
+            for recs, pixels in _run_frames(scene, tasks, cfg, out, on_frame is not None):
                 writer.extend(recs)
                 if on_frame is not None:
-                    on_frame(out, recs)
+                    assert pixels is not None
+                    on_frame(out, recs, pixels)
                 bar.update(1)
         finally:
             bar.close()

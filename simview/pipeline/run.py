@@ -185,11 +185,11 @@ def stream_register(
     pruner = Pruner(cfg.prune) if cfg.prune is not None else None
     count = 0
 
-    def on_frame(where: Path, recs: list[ObservationRecord]) -> None:
+    def on_frame(where: Path, recs: list[ObservationRecord], crops: list[np.ndarray]) -> None:
         nonlocal count
-        for r in recs:
+        for r, pixels in zip(recs, crops, strict=True):
             if pruner is None or pruner.offer(r):
-                emb.put(count, where / r.crop)
+                emb.put(count, pixels)
             count += 1
 
     try:

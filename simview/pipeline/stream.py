@@ -1,13 +1,13 @@
 """Embedding crops while exploration renders them (``simview pipeline``, first stage).
 
 :class:`StreamEmbedder` runs in a thread of the exploring process. The exploration's frame loop
-(:func:`simview.observe.explore.explore`'s ``on_frame``) decodes each kept crop and resizes it
-exactly as ``simview register`` does (:func:`simview.models.preprocess.prepare`) and puts it on
-a bounded queue; the thread takes whole batches, normalises them (``normalize``), runs the
-frozen trunk and the tail of the encoder (``Encoder.split``: ``tail(trunk(x)) == encoder(x)``),
-keeps the trunk output (:class:`~simview.pipeline.trunk.TrunkWriter`) and the L2-normalised
-feature. The render workers are separate processes, so rendering and embedding use both cores;
-the embedding uses ``threads_during`` intra-op threads while the renderers run and
+(:func:`simview.observe.explore.explore`'s ``on_frame``) hands over each kept crop's pixels
+(those its PNG holds, so no PNG is read back); they are resized exactly as ``simview register``
+does (:func:`simview.models.preprocess.prepare`) and put on a bounded queue; the thread takes
+whole batches, normalises them (``normalize``), runs the frozen trunk and the tail of the
+encoder (``Encoder.split``: ``tail(trunk(x)) == encoder(x)``), keeps the trunk output
+(:class:`~simview.pipeline.trunk.TrunkWriter`) and the L2-normalised feature. The render
+workers are separate processes, so rendering and embedding use both cores; the embedding uses ``threads_during`` intra-op threads while the renderers run and
 ``threads_after`` once they are done (:meth:`StreamEmbedder.exploration_done`).
 """
 
@@ -71,11 +71,12 @@ class StreamEmbedder:
         self._thread: threading.Thread | None = None
         self.embedded = 0
 
-    def put(self, obs_id: int, crop: Path) -> None:
-        """Decode and preprocess one crop here and queue it; starts the thread on first use.
+    def put(self, obs_id: int, crop: Path | np.ndarray) -> None:
+        """Preprocess one crop (its PNG or its (S, S, 3) uint8 pixels) here and queue it.
 
-        The crop is read in the calling thread because the exploration renames its directory
-        when it ends (a queued path would go stale); its pixels wait in the queue.
+        Starts the thread on first use. A path is read in the calling thread because the
+        exploration renames its directory when it ends (a queued path would go stale); the
+        prepared pixels wait in the queue.
         """
         item = (obs_id, prepare(crop, self.encoder.preprocess))
         if self._thread is None:  # started lazily: after the render pool has forked

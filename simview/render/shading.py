@@ -162,12 +162,11 @@ def shade_rooms(
     )  # fmt: skip
     vis = np.full((nl, n), -1, np.int8)  # -1 not traced, 0 lit, 1 shadowed
     if nl:
+        nb = np.empty((n, 4), np.int64)
+        _neighbours(px, index, width, stride, face, face_instance, nrm, f32(NORMAL_COS), nb)
         pairs = np.empty(n * nl, np.int64)
         for first in (True, False):
-            m = _pairs(
-                nrm, e, px, index, width, face, face_instance, vis, stride, first,
-                f32(NORMAL_COS), pairs,
-            )  # fmt: skip
+            m = _pairs(e, nb, vis, first, pairs)
             if not m:
                 continue
             starts = np.empty((m, 3), np.float32)
@@ -266,16 +265,14 @@ def _contributions(face, t, dirs, origin, px, face_normal, lpos, lint, linv_r2, 
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _pairs(nrm, e, px, index, width, face, face_instance, vis, stride, first, ncos, pairs):  # noqa: ANN001, ANN202, PLR0913
-    """Writes the (light, pixel) pairs of one shadow query into ``pairs``; returns their count.
+def _neighbours(px, index, width, stride, face, face_instance, nrm, ncos, nb):  # noqa: ANN001, ANN202
+    """Fills (n, 4) ``nb``: the anchors around each pixel that may share their shadows with it.
 
-    Pairs are ``j * n + k``. First the anchors' pairs; then the pairs the anchors around a pixel
-    cannot decide (the others get the anchors' answer in ``vis``).
+    -1 marks the anchor pixels themselves (row 0 = -1: an anchor); for the others, the columns
+    of the 1, 2 or 4 anchors around it, padded with -2; a pixel with an anchor outside this
+    pass, on another instance or facing another way gets -1 everywhere (it casts its own).
     """
-    nl, n = e.shape
-    m = 0
-    thr = np.float32(MIN_CONTRIBUTION)
-    nb = np.empty(4, np.int64)
+    n = len(px)
     npix = len(index)
     for k in range(n):
         p = px[k]
@@ -283,45 +280,70 @@ def _pairs(nrm, e, px, index, width, face, face_instance, vis, stride, first, nc
         col = p - row * width
         ra = row % stride
         ca = col % stride
-        anchor = ra == 0 and ca == 0
-        if first != anchor:
+        nb[k, 0], nb[k, 1], nb[k, 2], nb[k, 3] = -1, -2, -2, -2
+        if ra == 0 and ca == 0:
             continue
-        cnt = 0
-        if not first:  # the anchors around this pixel (index: -1 where not in this pass)
-            r0 = row - ra
-            c0 = col - ca
-            for i in range(2 if ra else 1):
-                rr = r0 + i * stride if ra else row
-                for jj in range(2 if ca else 1):
-                    cc = c0 + jj * stride if ca else col
-                    q = rr * width + cc
-                    nb[cnt] = index[q] if cc < width and q < npix else -1
-                    cnt += 1
         inst = face_instance[face[p]]
-        for j in range(nl):
-            if not e[j, k] > thr:
+        cnt = 0
+        ok = True
+        for i in range(2 if ra else 1):
+            rr = row - ra + i * stride
+            for jj in range(2 if ca else 1):
+                cc = col - ca + jj * stride
+                q = rr * width + cc
+                ka = index[q] if cc < width and q < npix else -1
+                if ka < 0 or face_instance[face[px[ka]]] != inst:
+                    ok = False
+                elif (
+                    nrm[0, k] * nrm[0, ka] + nrm[1, k] * nrm[1, ka] + nrm[2, k] * nrm[2, ka] < ncos
+                ):
+                    ok = False
+                nb[k, cnt] = ka
+                cnt += 1
+        if not ok:
+            nb[k, 0], nb[k, 1], nb[k, 2], nb[k, 3] = -1, -1, -1, -1
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _pairs(e, nb, vis, first, pairs):  # noqa: ANN001, ANN202
+    """Writes the (light, pixel) pairs of one shadow query into ``pairs``; returns their count.
+
+    Pairs are ``j * n + k``. First the anchors' pairs; then the other pixels' pairs that their
+    anchors (``nb``) cannot decide: one of them did not trace that light or they disagree (the
+    decided ones get the anchors' answer in ``vis``).
+    """
+    nl, n = e.shape
+    m = 0
+    thr = np.float32(MIN_CONTRIBUTION)
+    for j in range(nl):
+        ej = e[j]
+        vj = vis[j]
+        for k in range(n):
+            if not ej[k] > thr:
                 continue
-            if not first:
-                agreed = -1
-                for i in range(cnt):
-                    ka = nb[i]
-                    if ka < 0:
-                        agreed = -2
+            a0 = nb[k, 0]
+            if first:
+                if a0 == -1 and nb[k, 1] == -2:  # an anchor
+                    pairs[m] = j * n + k
+                    m += 1
+                continue
+            if a0 == -1 and nb[k, 1] == -2:
+                continue  # anchors were traced in the first query
+            agreed = -1
+            if a0 >= 0:
+                agreed = vj[a0]
+                for i in range(1, 4):
+                    ka = nb[k, i]
+                    if ka == -2:
                         break
-                    va = vis[j, ka]
-                    if va < 0 or face_instance[face[px[ka]]] != inst:
-                        agreed = -2
+                    if vj[ka] != agreed:
+                        agreed = -1
                         break
-                    dot = nrm[0, k] * nrm[0, ka] + nrm[1, k] * nrm[1, ka] + nrm[2, k] * nrm[2, ka]
-                    if dot < ncos or (agreed >= 0 and va != agreed):
-                        agreed = -2
-                        break
-                    agreed = va
-                if agreed >= 0:
-                    vis[j, k] = agreed
-                    continue
-            pairs[m] = j * n + k
-            m += 1
+            if agreed >= 0:
+                vj[k] = agreed
+            else:
+                pairs[m] = j * n + k
+                m += 1
     return m
 
 

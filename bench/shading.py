@@ -1,0 +1,153 @@
+"""Colour-pass benchmark: the compiled lit colour pass against its NumPy reference.
+
+Usage:
+    python bench/shading.py [--scene DIR] [--points 8] [--strides 1 2 3] [--json OUT.json]
+
+Frames are exploration frames of one home at the paper's settings (640x480, 12 headings, points
+picked evenly over the 0.30 m grid), each traced once; then, interleaved per frame in this
+process, the pixels the crops read (``simview explore``'s mask) are coloured by
+
+- ``numpy``: the reference, ``Renderer.albedo`` × ``Renderer.room_shade`` × the frame's gain
+  (every pixel traces its own shadow rays, one Embree call per light), as frames were coloured
+  before simview/render/shading.py;
+- ``stride S``: :func:`simview.render.shading.shade_rooms` with shadow rays at anchors every S
+  pixels (1: every pixel's own).
+
+It reports CPU ms per frame (this process), shadow rays per frame, the ratio to ``numpy``, and
+the share of crop pixels that differ from the reference (by more than 0 and by more than 2
+levels). Scene: ``--scene DIR``, else the default home generated in a temporary directory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from simview.observe.crops import detect
+from simview.observe.explore import (
+    ExploreConfig,
+    exploration_points,
+    explore_renderer,
+    frame_seed,
+    frame_tasks,
+)
+from simview.observe.freespace import compute_floors
+from simview.render import Camera, Renderer
+from simview.render.raycast import Traced
+from simview.scene.hm3d_io import load_scene
+
+
+class Counting(Renderer):
+    """A renderer that counts its shadow rays."""
+
+    rays = 0
+
+    def occluded(self, origins: np.ndarray, directions: np.ndarray, distances: np.ndarray):  # noqa: ANN201, D102
+        self.rays += len(origins)
+        return super().occluded(origins, directions, distances)
+
+
+def reference(r: Renderer, traced: Traced, seed: tuple[int, int], sel: np.ndarray) -> np.ndarray:
+    """(n, 3) uint8: the NumPy colour pass on the selected pixels."""
+    hits = traced.hits
+    sub = type(hits)(hits.t[sel], hits.face[sel], hits.bary[sel])
+    assert r.photo is not None
+    shade = r.room_shade(sub, traced.origin, traced.directions[sel])
+    g = shade[:, None] * r.photo.factors(seed)[None, :]
+    return np.minimum(r.albedo(sub) * g + 0.5, 255.0).astype(np.uint8)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--scene", default=None, help="scene directory (default: generate home 0)")
+    p.add_argument("--points", type=int, default=8, help="exploration points (x 12 headings)")
+    p.add_argument("--strides", type=int, nargs="+", default=[1, 2, 3])
+    p.add_argument("--json", default=None)
+    args = p.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        scene_dir = Path(args.scene) if args.scene else Path(tmp) / "home-0"
+        if not args.scene:
+            cmd = [sys.executable, "-m", "simview", "scene", "generate", "--seed", "0"]
+            subprocess.run([*cmd, "--out", str(scene_dir)], check=True, capture_output=True)
+        scene = load_scene(scene_dir)
+    cfg = ExploreConfig()
+    base = explore_renderer(scene, cfg)
+    kinds = {"numpy": Counting(scene, lighting="rooms", photo=base.photo, lights=base.lights)}
+    for s in args.strides:
+        kinds[f"stride {s}"] = Counting(
+            scene, lighting="rooms", photo=base.photo, lights=base.lights, shadow_stride=s
+        )
+    floors = compute_floors(scene, cfg.free_space)
+    pts = exploration_points(floors[0], cfg.spacing)
+    ids = np.linspace(0, len(pts) - 1, args.points).round().astype(int)
+    tasks = frame_tasks(pts, ids, floors[0].floor_y, cfg)
+    cam = Camera(cfg.width, cfg.height, cfg.hfov)
+    cats = {i: ins.category for i, ins in scene.instances.items()}
+    cpu = dict.fromkeys(kinds, 0.0)
+    changed = {k: [0, 0] for k in kinds}
+    pixels = frames = 0
+    for r in kinds.values():  # warm up: compile or load the kernels, cache the camera's rays
+        r.colour(r.trace(cam, tasks[0].pose), seed=(0, 0))
+        r.rays = 0
+    for task in tasks:
+        traced = base.trace(cam, task.pose)
+        dets = detect(traced.instance, cats, cfg.crops)
+        if not dets:
+            continue
+        mask = np.zeros(traced.instance.shape, bool)
+        for det in dets:
+            x0, y0, x1, y1 = det.square
+            mask[max(y0, 0) : max(y1, 0), max(x0, 0) : max(x1, 0)] = True
+        sel = np.flatnonzero(mask.reshape(-1))
+        seed = frame_seed(cfg, task.frame_id)
+        frames += 1
+        pixels += len(sel)
+        ref = None
+        for name, r in kinds.items():
+            c = time.process_time()
+            if name == "numpy":
+                got = reference(r, traced, seed, sel)
+                ref = got.astype(int)
+            else:
+                got = r.colour(traced, seed=seed, mask=mask).reshape(-1, 3)[sel]
+            cpu[name] += time.process_time() - c
+            assert ref is not None
+            d = np.abs(got.astype(int) - ref).max(axis=1)
+            changed[name][0] += int((d > 0).sum())
+            changed[name][1] += int((d > 2).sum())
+    out = {
+        "frames": frames,
+        "crop_pixels_per_frame": pixels / max(frames, 1),
+        "kinds": {
+            name: {
+                "cpu_ms_per_frame": 1000 * cpu[name] / max(frames, 1),
+                "ratio_to_numpy": cpu[name] / max(cpu["numpy"], 1e-9),
+                "shadow_rays_per_frame": r.rays / max(frames, 1),
+                "pixels_changed": changed[name][0] / max(pixels, 1),
+                "pixels_changed_over_2_levels": changed[name][1] / max(pixels, 1),
+            }
+            for name, r in kinds.items()
+        },
+    }
+    print(f"{frames} frames, {out['crop_pixels_per_frame']:.0f} crop pixels a frame")
+    print("| colour pass | CPU ms / frame | × numpy | shadow rays / frame | changed | > 2 levels |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for name, k in out["kinds"].items():
+        print(
+            f"| {name} | {k['cpu_ms_per_frame']:.1f} | {k['ratio_to_numpy']:.2f} | "
+            f"{k['shadow_rays_per_frame']:,.0f} | {k['pixels_changed']:.2e} | "
+            f"{k['pixels_changed_over_2_levels']:.2e} |"
+        )
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
