@@ -1,14 +1,15 @@
 """Embedding crops while exploration renders them (``simview pipeline``, first stage).
 
 :class:`StreamEmbedder` runs in a thread of the exploring process. The exploration's frame loop
-(:func:`simview.observe.explore.explore`'s ``on_frame``) hands over each kept crop's pixels
-(those its PNG holds, so no PNG is read back); they are resized exactly as ``simview register``
-does (:func:`simview.models.preprocess.prepare`) and put on a bounded queue; the thread takes
-whole batches, normalises them (``normalize``), runs the frozen trunk and the tail of the
-encoder (``Encoder.split``: ``tail(trunk(x)) == encoder(x)``), keeps the trunk output
-(:class:`~simview.pipeline.trunk.TrunkWriter`) and the L2-normalised feature. The render
-workers are separate processes, so rendering and embedding use both cores; the embedding uses ``threads_during`` intra-op threads while the renderers run and
-``threads_after`` once they are done (:meth:`StreamEmbedder.exploration_done`).
+(:func:`simview.observe.explore.explore`'s ``on_frame``) hands over each kept crop's pixels (those
+its PNG holds, so no PNG is read back); they are resized exactly as ``simview register`` does
+(:func:`simview.models.preprocess.prepare`) and put on a bounded queue; the thread takes whole
+batches, normalises them (``normalize``), runs the frozen trunk and the tail of the encoder
+(``Encoder.split``: ``tail(trunk(x)) == encoder(x)``), keeps the trunk output
+(:class:`~simview.pipeline.trunk.TrunkWriter`) and the L2-normalised feature. The render workers
+are separate processes, so rendering and embedding use both cores; the embedding uses
+``threads_during`` intra-op threads while the renderers run and ``threads_after`` once they are
+done (:meth:`StreamEmbedder.exploration_done`).
 """
 
 from __future__ import annotations
