@@ -290,7 +290,12 @@ def _do_frame(task: FrameTask) -> FrameResult:
 
 
 def _run_frames(
-    scene: Scene, tasks: list[FrameTask], cfg: ExploreConfig, out_dir: Path, pixels: bool
+    scene: Scene,
+    tasks: list[FrameTask],
+    cfg: ExploreConfig,
+    out_dir: Path,
+    pixels: bool,
+    on_rendered: Callable[[], None] | None,
 ) -> Iterator[FrameResult]:
     """Per-frame records (and crop pixels if ``pixels``) in task order, from the workers."""
     if cfg.workers == 1 or len(tasks) < 2 * cfg.workers:
@@ -300,6 +305,8 @@ def _run_frames(
                 yield _do_frame(t)
         finally:
             _W.clear()
+        if on_rendered is not None:
+            on_rendered()
         return
     chunk = max(1, min(8, len(tasks) // (cfg.workers * 8)))
     yield from ordered_map(
@@ -309,6 +316,7 @@ def _run_frames(
         initializer=_init_worker,
         initargs=(scene, cfg, out_dir, pixels),
         chunksize=chunk,
+        on_finished=on_rendered,
     )
 
 
@@ -325,6 +333,7 @@ def explore(
     progress: bool = False,
     free_space: FreeSpace | Sequence[FreeSpace] | None = None,
     on_frame: Callable[[Path, list[ObservationRecord], list[np.ndarray]], None] | None = None,
+    on_rendered: Callable[[], None] | None = None,
 ) -> ExploreResult:
     """Explore a scene and write an observation directory (see docs/contracts.md).
 
@@ -341,6 +350,9 @@ def explore(
             their crops' pixels as the PNGs hold them) after each frame, in frame order, once its
             crops are on disk (the rows' obs_ids are their running count); ``simview pipeline``
             embeds crops from it as they come, without reading the PNGs back.
+        on_rendered: called once every frame is rendered (from another thread when the frames
+            render in worker processes), possibly before ``on_frame`` has seen them all;
+            ``simview pipeline`` then gives the embedding every core.
 
     Returns:
         :class:`ExploreResult`.
@@ -392,7 +404,8 @@ def explore(
             total=len(tasks), unit="frame", desc="explore", disable=not progress, leave=False
         )
         try:
-            for recs, pixels in _run_frames(scene, tasks, cfg, out, on_frame is not None):
+            frames = _run_frames(scene, tasks, cfg, out, on_frame is not None, on_rendered)
+            for recs, pixels in frames:
                 writer.extend(recs)
                 if on_frame is not None:
                     assert pixels is not None

@@ -19,8 +19,9 @@ every one with its own :class:`~simview.render.raycast.Renderer` built by an ini
 from __future__ import annotations
 
 import multiprocessing as mp
+import threading
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
@@ -47,6 +48,10 @@ def _context(method: str) -> Any:
     return ctx
 
 
+def _run_chunk(fn: Callable[[T], R], chunk: list[T]) -> list[R]:
+    return [fn(t) for t in chunk]
+
+
 def ordered_map(
     fn: Callable[[T], R],
     tasks: Iterable[T],
@@ -56,6 +61,7 @@ def ordered_map(
     initargs: tuple[Any, ...],
     chunksize: int = 1,
     method: str | None = None,
+    on_finished: Callable[[], None] | None = None,
 ) -> Iterator[R]:
     """``fn`` over ``tasks`` in ``workers`` processes, results in task order as they come.
 
@@ -67,6 +73,8 @@ def ordered_map(
         initargs: its arguments (pickled to the workers unless they fork).
         chunksize: tasks sent to a worker at a time.
         method: the start method (default: :func:`start_method`).
+        on_finished: called once (from a thread of the pool) when the workers have finished
+            every task, which can be well before the caller has taken every result.
 
     Raises:
         SimViewError: a worker died (killed, out of memory, crashed) or its initializer failed.
@@ -79,10 +87,36 @@ def ordered_map(
         max_workers=workers, mp_context=ctx, initializer=initializer, initargs=initargs
     )
     try:
-        yield from pool.map(fn, tasks, chunksize=chunksize)
+        items = list(tasks)
+        step = max(1, chunksize)
+        futures = [
+            pool.submit(_run_chunk, fn, items[i : i + step]) for i in range(0, len(items), step)
+        ]
+        if on_finished is not None:
+            _when_all_done(futures, on_finished)
+        for fut in futures:
+            yield from fut.result()
     except BrokenProcessPool as e:
         raise SimViewError(
             f"a worker process died ({e}); rerun with --workers 1 to see the error in-process"
         ) from None
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _when_all_done(futures: list[Future[Any]], callback: Callable[[], None]) -> None:
+    """Call ``callback`` once every future is done (finished, failed or cancelled)."""
+    left = [len(futures)]
+    lock = threading.Lock()
+
+    def one_done(_: Future[Any]) -> None:
+        with lock:
+            left[0] -= 1
+            last = left[0] == 0
+        if last:
+            callback()
+
+    if not futures:
+        callback()
+    for f in futures:
+        f.add_done_callback(one_done)

@@ -201,6 +201,7 @@ def stream_register(
             overwrite=True,
             progress=progress,
             on_frame=on_frame,
+            on_rendered=emb.exploration_done,
         )
         t_explore = time.perf_counter() - t0
         emb.exploration_done()

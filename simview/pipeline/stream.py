@@ -93,7 +93,7 @@ class StreamEmbedder:
                 continue
 
     def exploration_done(self) -> None:
-        """Rendering has ended: embed the rest with ``threads_after`` threads."""
+        """Rendering has ended: embed the rest with ``threads_after`` threads (thread-safe)."""
         self._done_rendering.set()
 
     def close(self) -> tuple[np.ndarray, np.ndarray]:

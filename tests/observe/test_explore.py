@@ -168,6 +168,26 @@ def test_same_seed_same_table_whatever_the_workers(room, fs, tmp_path):
     assert not tables[0].equals(tables[2])
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_on_frame_gets_each_crops_pixels_and_on_rendered_fires_once(room, fs, tmp_path, workers):
+    seen: list[tuple[Path, str, np.ndarray]] = []
+    rendered: list[int] = []
+    cfg = ExploreConfig(spacing=0.3, headings=4, max_points=6, workers=workers, **SMALL)
+    res = explore(
+        room,
+        tmp_path / "o",
+        cfg,
+        free_space=fs,
+        on_frame=lambda where, recs, px: seen.extend(
+            (where, r.crop, a) for r, a in zip(recs, px, strict=True)
+        ),
+        on_rendered=lambda: rendered.append(len(seen)),
+    )
+    assert rendered and len(rendered) == 1 and len(seen) == res.crops > 0
+    for _, rel, pixels in seen:
+        np.testing.assert_array_equal(pixels, np.asarray(Image.open(res.out_dir / rel)))
+
+
 def test_refuses_non_empty_or_unusable_out(room, fs, tmp_path, run):
     out, _, _ = run
     cfg = ExploreConfig(spacing=0.6, headings=2, max_points=2, workers=1, **SMALL)

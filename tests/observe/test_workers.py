@@ -55,3 +55,25 @@ def test_a_dead_worker_is_one_error_not_a_hang(method):
     with pytest.raises(SimViewError, match="worker process died.*--workers 1"):
         list(ordered_map(os._exit, [3, 3], workers=2, initializer=_no_setup, initargs=(),
                          method=method))  # fmt: skip
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def test_results_come_in_order_and_on_finished_fires_before_they_are_all_taken():
+    done = threading.Event()
+    calls = []
+
+    def finished() -> None:
+        calls.append(1)
+        done.set()
+
+    run = dict(workers=2, initializer=_no_setup, initargs=(), chunksize=3)
+    it = ordered_map(_square, range(10), on_finished=finished, **run)
+    assert next(it) == 0
+    assert done.wait(30)  # every task ran while nine results were still to be taken
+    assert list(it) == [x * x for x in range(1, 10)]
+    assert calls == [1]
+    assert list(ordered_map(_square, [], on_finished=finished, **run)) == []
+    assert calls == [1, 1]
