@@ -15,7 +15,10 @@ process, the pixels the crops read (``simview explore``'s mask) are coloured by
 
 It reports CPU ms per frame (this process), shadow rays per frame, the ratio to ``numpy``, and
 the share of crop pixels that differ from the reference (by more than 0 and by more than 2
-levels). Scene: ``--scene DIR``, else the default home generated in a temporary directory.
+levels). Beside it, each frame's primary rays are cast interleaved by Embree in its robust mode
+and in the default traversal the renderer uses (``EmbreeScene(robust=False)``): CPU ms and the
+share of rays whose hit face or instance differs. Scene: ``--scene DIR``, else the default home
+generated in a temporary directory.
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from embreex import rtcore_scene as rtcs
+from embreex.mesh_construction import TriangleMesh
 
 from simview.observe.crops import detect
 from simview.observe.explore import (
@@ -90,6 +95,14 @@ def main() -> None:
     tasks = frame_tasks(pts, ids, floors[0].floor_y, cfg)
     cam = Camera(cfg.width, cfg.height, cfg.hfov)
     cats = {i: ins.category for i, ins in scene.instances.items()}
+    robust = rtcs.EmbreeScene(robust=True)
+    TriangleMesh(
+        robust,
+        np.ascontiguousarray(scene.vertices, np.float32),
+        np.ascontiguousarray(scene.faces, np.int32),
+    )
+    cast = {"robust": 0.0, "default": 0.0}
+    rays = face_diff = inst_diff = 0
     cpu = dict.fromkeys(kinds, 0.0)
     changed = {k: [0, 0] for k in kinds}
     pixels = frames = 0
@@ -97,6 +110,17 @@ def main() -> None:
         r.colour(r.trace(cam, tasks[0].pose), seed=(0, 0))
         r.rays = 0
     for task in tasks:
+        dirs, origins, _ = base._posed_rays(cam, task.pose)
+        got = {}
+        for name, emb in (("robust", robust), ("default", base._emb)):
+            c = time.process_time()
+            got[name] = emb.run(origins, dirs, output=1)["primID"]
+            cast[name] += time.process_time() - c
+        rays += len(dirs)
+        d = got["robust"] != got["default"]
+        face_diff += int(d.sum())
+        fi = base._face_instance
+        inst_diff += int((fi[got["robust"][d]] != fi[got["default"][d]]).sum())
         traced = base.trace(cam, task.pose)
         dets = detect(traced.instance, cats, cfg.crops)
         if not dets:
@@ -123,6 +147,13 @@ def main() -> None:
             changed[name][0] += int((d > 0).sum())
             changed[name][1] += int((d > 2).sum())
     out = {
+        "primary_cast": {
+            "cpu_ms_per_frame_robust": 1000 * cast["robust"] / len(tasks),
+            "cpu_ms_per_frame_default": 1000 * cast["default"] / len(tasks),
+            "ratio": cast["default"] / max(cast["robust"], 1e-9),
+            "rays_on_another_face": face_diff / max(rays, 1),
+            "rays_on_another_instance": inst_diff / max(rays, 1),
+        },
         "frames": frames,
         "crop_pixels_per_frame": pixels / max(frames, 1),
         "kinds": {
@@ -136,6 +167,13 @@ def main() -> None:
             for name, r in kinds.items()
         },
     }
+    pc = out["primary_cast"]
+    print(
+        f"primary cast, {len(tasks)} frames: robust {pc['cpu_ms_per_frame_robust']:.1f} ms, "
+        f"default {pc['cpu_ms_per_frame_default']:.1f} ms (x{pc['ratio']:.2f}); rays on another "
+        f"face {pc['rays_on_another_face']:.2e}, "
+        f"another instance {pc['rays_on_another_instance']:.2e}"
+    )
     print(f"{frames} frames, {out['crop_pixels_per_frame']:.0f} crop pixels a frame")
     print("| colour pass | CPU ms / frame | × numpy | shadow rays / frame | changed | > 2 levels |")
     print("|---|---:|---:|---:|---:|---:|")
