@@ -187,6 +187,7 @@ def main() -> None:
     )
     print(f"{'stage':<34}{'sequential s':>14}{'pipeline s':>12}")
     rows = [
+        ("rendered (pipeline: last frame)", None, e.get("seconds_rendered", float("nan"))),
         ("explore", seq.get("explore"), e["seconds_explore"]),
         ("register (pipeline: after explore)", seq.get("register"), e["seconds_drain"]),
         ("time-to-searchable (pretrained)", seq.get("to_memory"), pt["to_memory"]),

@@ -136,13 +136,15 @@ class StreamResult:
     Attributes:
         crops: crops explored.
         embedded: crops embedded (kept by the pruner).
-        seconds_explore: from start until the last frame was rendered.
+        seconds_rendered: from start until the render workers had rendered the last frame.
+        seconds_explore: from start until the exploration had taken every frame's rows.
         seconds: from start until the pretrained memory was saved.
         trunk_bytes: bytes of trunk outputs stored.
     """
 
     crops: int
     embedded: int
+    seconds_rendered: float
     seconds_explore: float
     seconds: float
     trunk_bytes: int
@@ -221,7 +223,10 @@ def stream_register(
         precision="fp32",
     )
     mem.save(out / "memory")
-    return StreamResult(res.crops, len(ids), t_explore, time.perf_counter() - t0, info.nbytes())
+    rendered = (emb.rendered_at or t0 + t_explore) - t0
+    return StreamResult(
+        res.crops, len(ids), rendered, t_explore, time.perf_counter() - t0, info.nbytes()
+    )
 
 
 # ---------------------------------------------------------------------------- stage 3
@@ -350,6 +355,7 @@ def _run_locked(
             "explore_register",
             {
                 "seconds": round(s.seconds, 3),
+                "seconds_rendered": round(s.seconds_rendered, 3),
                 "seconds_explore": round(s.seconds_explore, 3),
                 "seconds_drain": round(s.seconds - s.seconds_explore, 3),
                 "crops": s.crops,

@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +67,8 @@ class StreamEmbedder:
         self.threads_after = threads_after
         self._q: queue.Queue[tuple[int, np.ndarray] | None] = queue.Queue(maxsize=queue_size)
         self._done_rendering = threading.Event()
+        #: ``time.perf_counter()`` when rendering was first reported done (None: not yet).
+        self.rendered_at: float | None = None
         self._ids: list[np.ndarray] = []
         self._feats: list[np.ndarray] = []
         self._error: BaseException | None = None
@@ -94,6 +97,8 @@ class StreamEmbedder:
 
     def exploration_done(self) -> None:
         """Rendering has ended: embed the rest with ``threads_after`` threads (thread-safe)."""
+        if self.rendered_at is None:
+            self.rendered_at = time.perf_counter()
         self._done_rendering.set()
 
     def close(self) -> tuple[np.ndarray, np.ndarray]:

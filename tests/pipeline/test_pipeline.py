@@ -94,6 +94,7 @@ def test_timings_and_layout(run):
     assert set(t["stages"]) == {"explore_register", "finetune", "reregister"}
     e = t["stages"]["explore_register"]
     assert e["embedded"] == e["crops"] > 0 and e["pruned"] == 0
+    assert 0 < e["seconds_rendered"] <= e["seconds_explore"] <= e["seconds"]
     assert 0 < t["to_memory"] <= t["to_simview_memory"]
     info = read_trunk(run.out / "trunk")
     assert info.count == e["embedded"] and info.dtype == "float16"
