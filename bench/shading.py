@@ -17,7 +17,8 @@ It reports CPU ms per frame (this process), shadow rays per frame, the ratio to 
 the share of crop pixels that differ from the reference (by more than 0 and by more than 2
 levels). Beside it, each frame's primary rays are cast interleaved by Embree in its robust mode
 and in the default traversal the renderer uses (``EmbreeScene(robust=False)``): CPU ms and the
-share of rays whose hit face or instance differs. Scene: ``--scene DIR``, else the default home
+share of rays whose hit face or instance differs, and how many hit in one and miss in the
+other. Scene: ``--scene DIR``, else the default home
 generated in a temporary directory.
 """
 
@@ -102,7 +103,7 @@ def main() -> None:
         np.ascontiguousarray(scene.faces, np.int32),
     )
     cast = {"robust": 0.0, "default": 0.0}
-    rays = face_diff = inst_diff = 0
+    rays = face_diff = inst_diff = hit_miss = 0
     cpu = dict.fromkeys(kinds, 0.0)
     changed = {k: [0, 0] for k in kinds}
     pixels = frames = 0
@@ -121,6 +122,7 @@ def main() -> None:
         face_diff += int(d.sum())
         fi = base._face_instance
         inst_diff += int((fi[got["robust"][d]] != fi[got["default"][d]]).sum())
+        hit_miss += int(((got["robust"] < 0) != (got["default"] < 0)).sum())
         traced = base.trace(cam, task.pose)
         dets = detect(traced.instance, cats, cfg.crops)
         if not dets:
@@ -153,6 +155,7 @@ def main() -> None:
             "ratio": cast["default"] / max(cast["robust"], 1e-9),
             "rays_on_another_face": face_diff / max(rays, 1),
             "rays_on_another_instance": inst_diff / max(rays, 1),
+            "rays_hit_in_one_missed_in_other": hit_miss,
         },
         "frames": frames,
         "crop_pixels_per_frame": pixels / max(frames, 1),
@@ -172,7 +175,8 @@ def main() -> None:
         f"primary cast, {len(tasks)} frames: robust {pc['cpu_ms_per_frame_robust']:.1f} ms, "
         f"default {pc['cpu_ms_per_frame_default']:.1f} ms (x{pc['ratio']:.2f}); rays on another "
         f"face {pc['rays_on_another_face']:.2e}, "
-        f"another instance {pc['rays_on_another_instance']:.2e}"
+        f"another instance {pc['rays_on_another_instance']:.2e}, "
+        f"hit in one and missed in the other {pc['rays_hit_in_one_missed_in_other']}"
     )
     print(f"{frames} frames, {out['crop_pixels_per_frame']:.0f} crop pixels a frame")
     print("| colour pass | CPU ms / frame | × numpy | shadow rays / frame | changed | > 2 levels |")

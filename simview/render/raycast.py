@@ -141,9 +141,9 @@ class Renderer:
         if not (isinstance(shadow_stride, int) and shadow_stride >= 1):
             raise SimViewError(f"shadow stride must be an integer >= 1, got {shadow_stride!r}")
         self.shadow_stride = shadow_stride
-        # robust=False: Embree's default traversal, 13 % faster than the robust mode here; on the
-        # default home 1.4e-4 of primary hits land on another face, all but 4.5e-8 of the same
-        # instance, and no ray misses that hit (docs/benchmarks.md)
+        # robust=False: Embree's default traversal, 0.79x the robust mode's time here; on the
+        # default home 1.3e-4 of primary hits land on another face, all but 3.4e-8 of the same
+        # instance, and no hit turns into a miss or back (bench/shading.py, docs/benchmarks.md)
         self._emb = rtcs.EmbreeScene(robust=False)
         verts = np.ascontiguousarray(scene.vertices, dtype=np.float32)
         faces = np.ascontiguousarray(scene.faces, dtype=np.int32)

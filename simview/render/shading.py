@@ -268,9 +268,9 @@ def _contributions(face, t, dirs, origin, px, face_normal, lpos, lint, linv_r2, 
 def _neighbours(px, index, width, stride, face, face_instance, nrm, ncos, nb):  # noqa: ANN001, ANN202
     """Fills (n, 4) ``nb``: the anchors around each pixel that may share their shadows with it.
 
-    -1 marks the anchor pixels themselves (row 0 = -1: an anchor); for the others, the columns
-    of the 1, 2 or 4 anchors around it, padded with -2; a pixel with an anchor outside this
-    pass, on another instance or facing another way gets -1 everywhere (it casts its own).
+    A row is ``[-1, -2, -2, -2]`` for an anchor pixel itself; the columns of the 2 or 4 anchors
+    around a pixel, padded with -2, when they may share; ``[-1, -1, -1, -1]`` when one of them
+    is outside this pass, on another instance or facing another way (it casts its own rays).
     """
     n = len(px)
     npix = len(index)

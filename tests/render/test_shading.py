@@ -98,3 +98,25 @@ def test_bad_stride_is_one_clear_error() -> None:
     for bad in (0, -2, 1.5):
         with pytest.raises(SimViewError, match="shadow stride"):
             Renderer(box_room(), lighting="rooms", shadow_stride=bad)  # type: ignore[arg-type]
+
+
+class _Checkered(Renderer):
+    """Shadows in a fine checkerboard over the surfaces: anchors and their neighbours disagree
+    often, so a pixel's answer depends on which anchors it may use."""
+
+    def occluded(self, origins: np.ndarray, directions: np.ndarray, distances: np.ndarray):  # noqa: ANN201
+        cells = np.floor(origins[:, 0] * 40) + np.floor(origins[:, 1] * 40)
+        return cells % 2 == 0
+
+
+def test_a_masked_pixel_is_coloured_as_in_the_whole_frame_whatever_the_shadows(home: Scene) -> None:
+    r = _Checkered(home, lighting="rooms", photo=PhotoVariation(), shadow_stride=2)
+    mask = np.zeros((CAM.height, CAM.width), bool)
+    mask[7:61, 13:98] = True  # odd edges: anchors outside the mask decide pixels inside it
+    mask[90:111, 101:150] = True
+    for i, pose in enumerate(_poses(home)[:3]):
+        traced = r.trace(CAM, pose)
+        full = r.colour(traced, seed=i)
+        part = r.colour(traced, seed=i, mask=mask)
+        np.testing.assert_array_equal(part[mask], full[mask])
+        assert not part[~mask].any()
