@@ -15,11 +15,13 @@ process, the pixels the crops read (``simview explore``'s mask) are coloured by
 
 It reports CPU ms per frame (this process), shadow rays per frame, the ratio to ``numpy``, and
 the share of crop pixels that differ from the reference (by more than 0 and by more than 2
-levels). Beside it, each frame's primary rays are cast interleaved by Embree in its robust mode
-and in the default traversal the renderer uses (``EmbreeScene(robust=False)``): CPU ms and the
-share of rays whose hit face or instance differs, and how many hit in one and miss in the
-other. Scene: ``--scene DIR``, else the default home
-generated in a temporary directory.
+levels); ``stride 2 (embreex)`` is the renderer's default pass with its rays queried through
+embreex's binding instead of Embree called directly (:mod:`simview.render.embree`). Beside it,
+each frame's primary rays are cast interleaved by embreex in Embree's robust mode, by embreex in
+the default traversal, and by Embree called directly (the renderer's default): CPU ms and, against
+embreex's default, the share of rays whose hit face or instance differs and how many hit in one
+and miss in the other. Scene: ``--scene DIR``, else the default home generated in a temporary
+directory.
 """
 
 from __future__ import annotations
@@ -96,14 +98,22 @@ def main() -> None:
     tasks = frame_tasks(pts, ids, floors[0].floor_y, cfg)
     cam = Camera(cfg.width, cfg.height, cfg.hfov)
     cats = {i: ins.category for i, ins in scene.instances.items()}
+    kinds["stride 2 (embreex)"] = Counting(
+        scene, lighting="rooms", photo=base.photo, lights=base.lights, tracer="embreex"
+    )
+    ex = kinds["stride 2 (embreex)"]
+    assert base.tracer == "embree" and ex.tracer == "embreex" and ex._emb is not None
     robust = rtcs.EmbreeScene(robust=True)
     TriangleMesh(
         robust,
         np.ascontiguousarray(scene.vertices, np.float32),
         np.ascontiguousarray(scene.faces, np.int32),
     )
-    cast = {"robust": 0.0, "default": 0.0}
-    rays = face_diff = inst_diff = hit_miss = 0
+    cast = {"robust": 0.0, "default": 0.0, "direct": 0.0}
+    rays = 0
+    face_diff = {"robust": 0, "direct": 0}
+    inst_diff = dict.fromkeys(face_diff, 0)
+    hit_miss = dict.fromkeys(face_diff, 0)
     cpu = dict.fromkeys(kinds, 0.0)
     changed = {k: [0, 0] for k in kinds}
     pixels = frames = 0
@@ -113,16 +123,20 @@ def main() -> None:
     for task in tasks:
         dirs, origins, _ = base._posed_rays(cam, task.pose)
         got = {}
-        for name, emb in (("robust", robust), ("default", base._emb)):
+        for name in ("robust", "default", "direct"):
             c = time.process_time()
-            got[name] = emb.run(origins, dirs, output=1)["primID"]
+            if name == "robust":
+                got[name] = robust.run(origins, dirs, output=1)["primID"]
+            else:
+                got[name] = (base if name == "direct" else ex).cast(origins, dirs).face
             cast[name] += time.process_time() - c
         rays += len(dirs)
-        d = got["robust"] != got["default"]
-        face_diff += int(d.sum())
         fi = base._face_instance
-        inst_diff += int((fi[got["robust"][d]] != fi[got["default"][d]]).sum())
-        hit_miss += int(((got["robust"] < 0) != (got["default"] < 0)).sum())
+        for name in face_diff:
+            d = got[name] != got["default"]
+            face_diff[name] += int(d.sum())
+            inst_diff[name] += int((fi[got[name][d]] != fi[got["default"][d]]).sum())
+            hit_miss[name] += int(((got[name] < 0) != (got["default"] < 0)).sum())
         traced = base.trace(cam, task.pose)
         dets = detect(traced.instance, cats, cfg.crops)
         if not dets:
@@ -150,12 +164,17 @@ def main() -> None:
             changed[name][1] += int((d > 2).sum())
     out = {
         "primary_cast": {
-            "cpu_ms_per_frame_robust": 1000 * cast["robust"] / len(tasks),
-            "cpu_ms_per_frame_default": 1000 * cast["default"] / len(tasks),
-            "ratio": cast["default"] / max(cast["robust"], 1e-9),
-            "rays_on_another_face": face_diff / max(rays, 1),
-            "rays_on_another_instance": inst_diff / max(rays, 1),
-            "rays_hit_in_one_missed_in_other": hit_miss,
+            **{f"cpu_ms_per_frame_{k}": 1000 * v / len(tasks) for k, v in cast.items()},
+            "ratio_default_to_robust": cast["default"] / max(cast["robust"], 1e-9),
+            "ratio_direct_to_default": cast["direct"] / max(cast["default"], 1e-9),
+            **{
+                f"{name}_vs_default": {
+                    "rays_on_another_face": face_diff[name] / max(rays, 1),
+                    "rays_on_another_instance": inst_diff[name] / max(rays, 1),
+                    "rays_hit_in_one_missed_in_other": hit_miss[name],
+                }
+                for name in face_diff
+            },
         },
         "frames": frames,
         "crop_pixels_per_frame": pixels / max(frames, 1),
@@ -172,12 +191,18 @@ def main() -> None:
     }
     pc = out["primary_cast"]
     print(
-        f"primary cast, {len(tasks)} frames: robust {pc['cpu_ms_per_frame_robust']:.1f} ms, "
-        f"default {pc['cpu_ms_per_frame_default']:.1f} ms (x{pc['ratio']:.2f}); rays on another "
-        f"face {pc['rays_on_another_face']:.2e}, "
-        f"another instance {pc['rays_on_another_instance']:.2e}, "
-        f"hit in one and missed in the other {pc['rays_hit_in_one_missed_in_other']}"
+        f"primary cast, {len(tasks)} frames, CPU ms a frame: embreex robust "
+        f"{pc['cpu_ms_per_frame_robust']:.1f}, embreex default {pc['cpu_ms_per_frame_default']:.1f}"
+        f" (x{pc['ratio_default_to_robust']:.2f}), Embree direct "
+        f"{pc['cpu_ms_per_frame_direct']:.1f} (x{pc['ratio_direct_to_default']:.2f} of default)"
     )
+    for name in face_diff:
+        v = pc[f"{name}_vs_default"]
+        print(
+            f"  {name} vs embreex default: rays on another face {v['rays_on_another_face']:.2e}, "
+            f"another instance {v['rays_on_another_instance']:.2e}, "
+            f"hit in one and missed in the other {v['rays_hit_in_one_missed_in_other']}"
+        )
     print(f"{frames} frames, {out['crop_pixels_per_frame']:.0f} crop pixels a frame")
     print("| colour pass | CPU ms / frame | × numpy | shadow rays / frame | changed | > 2 levels |")
     print("|---|---:|---:|---:|---:|---:|")

@@ -16,6 +16,7 @@ from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
 from simview.errors import SimViewError
+from simview.render import embree
 from simview.render.camera import Camera, Pose, quat_to_matrix
 from simview.render.lighting import (
     LIGHTING_MODES,
@@ -27,6 +28,9 @@ from simview.render.lighting import (
 )
 from simview.render.shading import SHADOW_STRIDE, AlbedoTables, LightTables, shade_rooms
 from simview.scene.types import Scene
+
+#: Ray-query back ends of :class:`Renderer` (``tracer=``).
+TRACERS = ("embree", "embreex")
 
 #: Default light direction (world, towards the light) for Lambert shading.
 LIGHT_DIR = np.array([0.35, 0.85, 0.4]) / np.linalg.norm([0.35, 0.85, 0.4])
@@ -114,6 +118,10 @@ class Renderer:
             rendered with a ``seed``; None (default) for none.
         shadow_stride: anchor spacing of the ``"rooms"`` shadow rays in pixels
             (:mod:`simview.render.shading`; 1 traces every pixel's own).
+        tracer: ``"embree"`` (default): Embree called directly from compiled loops
+            (:mod:`simview.render.embree`), or embreex's binding where that library is not
+            available; ``"embreex"``: embreex's binding always (the attribute ``tracer`` says
+            which one runs).
     """
 
     def __init__(
@@ -126,6 +134,7 @@ class Renderer:
         lights: Sequence[PointLight] | None = None,
         photo: PhotoVariation | None = None,
         shadow_stride: int = SHADOW_STRIDE,
+        tracer: str = "embree",
     ) -> None:
         if lighting not in LIGHTING_MODES:
             raise SimViewError(
@@ -141,13 +150,21 @@ class Renderer:
         if not (isinstance(shadow_stride, int) and shadow_stride >= 1):
             raise SimViewError(f"shadow stride must be an integer >= 1, got {shadow_stride!r}")
         self.shadow_stride = shadow_stride
-        # robust=False: Embree's default traversal, 0.79x the robust mode's time here; on the
-        # default home 1.3e-4 of primary hits land on another face, all but 3.4e-8 of the same
-        # instance, and no hit turns into a miss or back (bench/shading.py, docs/benchmarks.md)
-        self._emb = rtcs.EmbreeScene(robust=False)
+        if tracer not in TRACERS:
+            raise SimViewError(f"tracer must be one of {', '.join(TRACERS)}, got {tracer!r}")
         verts = np.ascontiguousarray(scene.vertices, dtype=np.float32)
         faces = np.ascontiguousarray(scene.faces, dtype=np.int32)
-        TriangleMesh(self._emb, verts, faces)
+        self._tracer: embree.Tracer | None = None
+        self._emb: rtcs.EmbreeScene | None = None
+        if tracer == "embree" and embree.available():
+            self._tracer = embree.Tracer(verts, faces)
+        else:
+            # robust=False: Embree's default traversal, 0.79x the robust mode's time here; on
+            # the default home 1.3e-4 of primary hits land on another face, all but 3.4e-8 of
+            # the same instance, and no hit turns into a miss or back (bench/shading.py)
+            self._emb = rtcs.EmbreeScene(robust=False)
+            TriangleMesh(self._emb, verts, faces)
+        self.tracer = "embree" if self._tracer is not None else "embreex"
         nf = len(faces)
         tri = scene.vertices[scene.faces].astype(np.float64)
         n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -244,6 +261,10 @@ class Renderer:
         d = np.ascontiguousarray(directions, dtype=np.float32).reshape(-1, 3)
         if len(o) != len(d) and len(o) != 1:
             raise ValueError("origins and directions must have the same length")
+        if self._tracer is not None:
+            face, t, bary = self._tracer.intersect(o, d)
+            return Hits(t=t, face=face, bary=bary)
+        assert self._emb is not None
         if len(o) == 1 and len(d) > 1:
             o = np.ascontiguousarray(np.broadcast_to(o, d.shape))
         r = self._emb.run(o, d, output=1)
@@ -266,6 +287,13 @@ class Renderer:
         far = np.ascontiguousarray(distances, dtype=np.float32).reshape(-1)
         if not len(o):
             return np.zeros(0, bool)
+        if len(o) != len(d) and len(o) != 1 or len(far) != len(d):
+            raise ValueError("origins, directions and distances must have the same length")
+        if self._tracer is not None:
+            return self._tracer.occluded(o, d, far)
+        assert self._emb is not None
+        if len(o) == 1 and len(d) > 1:
+            o = np.ascontiguousarray(np.broadcast_to(o, d.shape))
         return np.asarray(self._emb.run(o, d, dists=far, query="OCCLUDED")) != -1
 
     def _camera_rays(self, cam: Camera) -> tuple[np.ndarray, np.ndarray]:
