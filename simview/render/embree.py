@@ -107,8 +107,8 @@ def available() -> bool:
 
 # (valid*, scene, rayhit8*, args*): pointers passed as 64-bit integers (same registers)
 _sig = types.void(types.uint64, types.uint64, types.uint64, types.uint64)
-_intersect8 = types.ExternalFunction("rtcIntersect8", _sig)
-_occluded8 = types.ExternalFunction("rtcOccluded8", _sig)
+_intersect8: Any = types.ExternalFunction("rtcIntersect8", _sig)
+_occluded8: Any = types.ExternalFunction("rtcOccluded8", _sig)
 
 
 @numba.njit(cache=True, nogil=True)
