@@ -86,3 +86,40 @@ def test_jitter_brightness_only_scales():
         f = out[i][m] / src[i][m]
         assert 0.6 - 1e-4 <= float(f.mean()) <= 1.4 + 1e-4
         torch.testing.assert_close(f, torch.full_like(f, float(f.mean())), atol=1e-4, rtol=0)
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        AugmentConfig(size=24),  # SimSiam's defaults: every step, random order
+        AugmentConfig(size=24, jitter_p=1.0, gray_p=0.5, flip_p=0.5, hue=0.3),
+        AugmentConfig(size=24, jitter_p=0.0, gray_p=0.0),  # resized crop and flip only
+        AugmentConfig(size=24, jitter_p=1.0, hue=0.0),  # no hue step
+        AugmentConfig(size=16, scale=(0.05, 0.3)),  # small boxes: upsampling
+        AugmentConfig(size=40, scale=(1.0, 1.0), ratio=(0.5, 2.0)),  # larger than the source
+    ],
+)
+def test_compiled_views_equal_the_tensor_reference(cfg):
+    x = _crops(b=11, s=32, seed=4)
+    aug = BatchAugment(cfg, MEAN, STD)
+    for seed in range(4):
+        prm = aug.draw(len(x), torch.Generator().manual_seed(seed))
+        ref = aug.reference(x, prm)
+        got = aug._compiled(x, prm)
+        assert got.shape == ref.shape and got.dtype == torch.float32
+        torch.testing.assert_close(got, ref, atol=1e-4, rtol=0)
+
+
+def test_compiled_and_reference_draw_the_same_views_and_split_over_threads():
+    x = _crops(b=9, s=32, seed=5)
+    cfg = AugmentConfig(size=24)
+    a = BatchAugment(cfg, MEAN, STD)(x, torch.Generator().manual_seed(7))
+    b = BatchAugment(cfg, MEAN, STD, compiled=False)(x, torch.Generator().manual_seed(7))
+    torch.testing.assert_close(a, b, atol=1e-4, rtol=0)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        c = BatchAugment(cfg, MEAN, STD)(x, torch.Generator().manual_seed(7))
+    finally:
+        torch.set_num_threads(threads)
+    torch.testing.assert_close(a, c, atol=0, rtol=0)  # each image is one thread's, whole
