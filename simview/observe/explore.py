@@ -225,7 +225,11 @@ def frame_seed(cfg: ExploreConfig, frame_id: int) -> tuple[int, int]:
 _W: dict[str, object] = {}
 
 
-def _init_worker(scene: Scene, cfg: ExploreConfig, out_dir: Path, pixels: bool = False) -> None:
+def _init_worker(
+    scene: Scene, cfg: ExploreConfig, out_dir: Path, pixels: bool = False, nice: int = 0
+) -> None:
+    if nice:
+        os.nice(nice)  # a worker process's own priority (never the caller's)
     _W["renderer"] = explore_renderer(scene, cfg)
     _W["pixels"] = pixels
     _W["cats"] = {i: ins.category for i, ins in scene.instances.items()}
@@ -296,6 +300,7 @@ def _run_frames(
     out_dir: Path,
     pixels: bool,
     on_rendered: Callable[[], None] | None,
+    nice: int = 0,
 ) -> Iterator[FrameResult]:
     """Per-frame records (and crop pixels if ``pixels``) in task order, from the workers."""
     if cfg.workers == 1 or len(tasks) < 2 * cfg.workers:
@@ -314,7 +319,7 @@ def _run_frames(
         tasks,
         workers=cfg.workers,
         initializer=_init_worker,
-        initargs=(scene, cfg, out_dir, pixels),
+        initargs=(scene, cfg, out_dir, pixels, nice),
         chunksize=chunk,
         on_finished=on_rendered,
     )
@@ -334,6 +339,7 @@ def explore(
     free_space: FreeSpace | Sequence[FreeSpace] | None = None,
     on_frame: Callable[[Path, list[ObservationRecord], list[np.ndarray]], None] | None = None,
     on_rendered: Callable[[], None] | None = None,
+    worker_nice: int = 0,
 ) -> ExploreResult:
     """Explore a scene and write an observation directory (see docs/contracts.md).
 
@@ -353,6 +359,10 @@ def explore(
         on_rendered: called once every frame is rendered (from another thread when the frames
             render in worker processes), possibly before ``on_frame`` has seen them all;
             ``simview pipeline`` then gives the embedding every core.
+        worker_nice: added to the render worker processes' nice value (``os.nice``; 0 leaves
+            it); ``simview pipeline`` lowers their priority so that the embedding beside them
+            keeps up and never waits for a core. Frames render in this process, unchanged,
+            when there is one worker.
 
     Returns:
         :class:`ExploreResult`.
@@ -404,7 +414,9 @@ def explore(
             total=len(tasks), unit="frame", desc="explore", disable=not progress, leave=False
         )
         try:
-            frames = _run_frames(scene, tasks, cfg, out, on_frame is not None, on_rendered)
+            frames = _run_frames(
+                scene, tasks, cfg, out, on_frame is not None, on_rendered, worker_nice
+            )
             for recs, pixels in frames:
                 writer.extend(recs)
                 if on_frame is not None:

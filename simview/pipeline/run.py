@@ -71,6 +71,9 @@ class PipelineConfig:
         queue_size: crops waiting for the embedder at most.
         threads_during: torch threads of the embedder while exploration renders.
         trunk_dtype: ``float16`` or ``float32`` trunk outputs.
+        render_nice: nice value added to the render workers, so the embedding (and the
+            exploring main thread) win a contested core; scheduling only, not part of the
+            settings a resumed run must match.
     """
 
     explore: ExploreConfig = field(default_factory=ExploreConfig)
@@ -80,6 +83,7 @@ class PipelineConfig:
     queue_size: int = 512
     threads_during: int = 1
     trunk_dtype: str = "float16"
+    render_nice: int = 10
 
     def __post_init__(self) -> None:
         """Refuse settings the trunk reuse cannot serve, with one line."""
@@ -93,6 +97,7 @@ class PipelineConfig:
         validate.integer(self.batch_size, "--batch-size", min_value=1)
         validate.integer(self.queue_size, "queue size", min_value=1)
         validate.integer(self.threads_during, "embedding threads", min_value=1)
+        validate.integer(self.render_nice, "render workers' nice value", min_value=0)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (what a resumed run must agree with)."""
@@ -204,6 +209,7 @@ def stream_register(
             progress=progress,
             on_frame=on_frame,
             on_rendered=emb.exploration_done,
+            worker_nice=cfg.render_nice,
         )
         t_explore = time.perf_counter() - t0
         emb.exploration_done()

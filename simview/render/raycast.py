@@ -1,8 +1,10 @@
-"""Ray casting a :class:`~simview.scene.types.Scene` with Embree (embreex).
+"""Ray casting a :class:`~simview.scene.types.Scene` with Embree.
 
-Back end choice (numbers in docs/benchmarks.md): embreex needs no system library and casts
-about 4 Mrays/s on one core here; open3d's RaycastingScene is faster on two cores but
-``import open3d`` needs the Debian package libusb-1.0-0, so it is not the default.
+Back end choice (numbers in docs/benchmarks.md): Embree 4, the library embreex bundles, called
+directly from compiled loops (:mod:`simview.render.embree`; 0.66x embreex's primary-cast time on
+the default home); embreex's own binding where that library cannot be loaded (``tracer=``).
+Both need no system library; open3d's RaycastingScene is faster on two cores but ``import
+open3d`` needs the Debian package libusb-1.0-0, so it is not the default.
 """
 
 from __future__ import annotations

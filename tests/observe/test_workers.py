@@ -5,7 +5,9 @@ That pooled workers give the same tables as in-process rendering is tested besid
 """
 
 import os
+import tempfile
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -77,3 +79,22 @@ def test_results_come_in_order_and_on_finished_fires_before_they_are_all_taken()
     assert calls == [1]
     assert list(ordered_map(_square, [], on_finished=finished, **run)) == []
     assert calls == [1, 1]
+
+
+def _niceness(_: int) -> int:
+    return os.nice(0)
+
+
+def test_explore_workers_take_the_added_nice_value_and_the_caller_keeps_its_own():
+    from simview.observe.explore import ExploreConfig, _init_worker
+    from simview.scene.generate import generate_home
+
+    scene = generate_home(0)
+    before = os.nice(0)
+    with tempfile.TemporaryDirectory() as tmp:
+        run = dict(workers=2, initializer=_init_worker)
+        cfg = ExploreConfig()
+        args = (scene, cfg, Path(tmp), False, 3)
+        got = list(ordered_map(_niceness, range(4), initargs=args, **run))
+    assert got == [min(before + 3, 19)] * 4
+    assert os.nice(0) == before
