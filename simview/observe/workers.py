@@ -14,12 +14,21 @@ every one with its own :class:`~simview.render.raycast.Renderer` built by an ini
 - **A worker that dies is one clear error,** not an ``imap`` that waits for a result no process
   will send (``concurrent.futures`` reports a broken pool; ``multiprocessing.Pool`` replaces the
   worker and loses its task).
+
+And a worker never outlives its caller: killed (``kill``, a CI timeout, out of memory), the caller
+cannot shut the pool down, and the workers — children of the fork server, not of the caller —
+would wait on the task queue for ever, each holding its renderer. Every worker watches the
+caller's process (a pidfd where Linux has one, else a poll every second) and exits when it is
+gone.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import select
 import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -46,6 +55,32 @@ def _context(method: str) -> Any:
     if method == "forkserver":
         ctx.set_forkserver_preload(_PRELOAD)  # a no-op once the server runs
     return ctx
+
+
+def _exit_with(caller: int) -> None:
+    """Block until process ``caller`` has ended, then end this one (a daemon thread's body)."""
+    try:
+        fd = os.pidfd_open(caller)
+    except (AttributeError, OSError):  # not Linux >= 5.3: poll
+        fd = None
+    if fd is not None:
+        select.select([fd], [], [])  # readable once the process has exited
+    else:
+        while True:
+            time.sleep(1.0)
+            try:
+                os.kill(caller, 0)
+            except ProcessLookupError:
+                break
+            except PermissionError:  # alive, another user's (cannot happen for our caller)
+                continue
+    os._exit(1)
+
+
+def _start_worker(caller: int, initializer: Callable[..., None], initargs: tuple[Any, ...]) -> None:
+    """A worker's first call: watch the caller (:func:`_exit_with`), then the initializer."""
+    threading.Thread(target=_exit_with, args=(caller,), daemon=True, name="exit-with").start()
+    initializer(*initargs)
 
 
 def _run_chunk(fn: Callable[[T], R], chunk: list[T]) -> list[R]:
@@ -84,7 +119,10 @@ def ordered_map(
     """
     ctx = _context(method or start_method())
     pool = ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=initializer, initargs=initargs
+        max_workers=workers,
+        mp_context=ctx,
+        initializer=_start_worker,
+        initargs=(os.getpid(), initializer, initargs),
     )
     try:
         items = list(tasks)
