@@ -113,11 +113,15 @@ _occluded8: Any = types.ExternalFunction("rtcOccluded8", _sig)
 
 @numba.njit(cache=True, nogil=True)
 def _packet(buf):  # noqa: ANN001, ANN202
-    """The 64-byte aligned RTCRayHit8 inside ``buf`` (float32 and uint32 views) and its address."""
+    """The RTCRayHit8 and the lane mask inside ``buf``, both 64-byte aligned as Embree wants.
+
+    Returns float32 and uint32 views of the packet, its address, the int32 mask and its address.
+    """
     base = (buf.ctypes.data + 63) // 64 * 64
     off = (base - buf.ctypes.data) // 4
     f = buf[off : off + _WORDS]
-    return f, f.view(np.uint32), np.uint64(base)
+    valid = buf[off + _WORDS : off + _WORDS + 8].view(np.int32)
+    return f, f.view(np.uint32), np.uint64(base), valid, np.uint64(base + 4 * _WORDS)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -144,9 +148,8 @@ def _load_rays(f, u, valid, o, d, far, s, m):  # noqa: ANN001, ANN202
 
 
 @numba.njit(cache=True, nogil=True)
-def _intersect(scene, o, d, face, t, bary, buf, valid):  # noqa: ANN001, ANN202
-    f, u, addr = _packet(buf)
-    vaddr = np.uint64(valid.ctypes.data)
+def _intersect(scene, o, d, face, t, bary, buf):  # noqa: ANN001, ANN202
+    f, u, addr, valid, vaddr = _packet(buf)
     none = np.zeros(0, np.float32)
     n = len(d)
     for s in range(0, n, 8):
@@ -168,9 +171,8 @@ def _intersect(scene, o, d, face, t, bary, buf, valid):  # noqa: ANN001, ANN202
 
 
 @numba.njit(cache=True, nogil=True)
-def _occluded(scene, o, d, far, hit, buf, valid):  # noqa: ANN001, ANN202
-    f, u, addr = _packet(buf)
-    vaddr = np.uint64(valid.ctypes.data)
+def _occluded(scene, o, d, far, hit, buf):  # noqa: ANN001, ANN202
+    f, u, addr, valid, vaddr = _packet(buf)
     n = len(d)
     for s in range(0, n, 8):
         m = min(8, n - s)
@@ -180,9 +182,9 @@ def _occluded(scene, o, d, far, hit, buf, valid):  # noqa: ANN001, ANN202
             hit[s + j] = f[_TFAR + j] == -np.inf  # Embree marks an occluded ray tfar = -inf
 
 
-def _scratch() -> tuple[np.ndarray, np.ndarray]:
-    """A packet buffer and its lane mask, per call (so threads may share a tracer)."""
-    return np.zeros(_WORDS + 16, np.float32), np.zeros(8, np.int32)
+def _scratch() -> np.ndarray:
+    """Room for an aligned packet and lane mask, per call (so threads may share a tracer)."""
+    return np.zeros(_WORDS + 8 + 16, np.float32)
 
 
 class Tracer:
@@ -243,8 +245,7 @@ class Tracer:
         t = np.empty(n, np.float32)
         bary = np.empty((n, 2), np.float32)
         if n:
-            buf, valid = _scratch()
-            _intersect(self._handle, origins, directions, face, t, bary, buf, valid)
+            _intersect(self._handle, origins, directions, face, t, bary, _scratch())
         return face, t, bary
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray, far: np.ndarray) -> np.ndarray:
@@ -253,8 +254,7 @@ class Tracer:
         n = len(directions)
         hit = np.empty(n, np.bool_)
         if n:
-            buf, valid = _scratch()
-            _occluded(self._handle, origins, directions, far, hit, buf, valid)
+            _occluded(self._handle, origins, directions, far, hit, _scratch())
         return hit
 
     def _check_open(self) -> None:
