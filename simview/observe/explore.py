@@ -361,8 +361,9 @@ def explore(
             ``simview pipeline`` then gives the embedding every core.
         worker_nice: added to the render worker processes' nice value (``os.nice``; 0 leaves
             it); ``simview pipeline`` lowers their priority so that the embedding beside them
-            keeps up and never waits for a core. Frames render in this process, unchanged,
-            when there is one worker.
+            keeps pace with the frames (it no longer drains a backlog after them; the stage is
+            CPU-bound and no faster). Frames render in this process, unchanged, when there is
+            one worker.
 
     Returns:
         :class:`ExploreResult`.

@@ -9,6 +9,7 @@ open3d`` needs the Debian package libusb-1.0-0, so it is not the default.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -30,6 +31,8 @@ from simview.render.lighting import (
 )
 from simview.render.shading import SHADOW_STRIDE, AlbedoTables, LightTables, shade_rooms
 from simview.scene.types import Scene
+
+log = logging.getLogger(__name__)
 
 #: Ray-query back ends of :class:`Renderer` (``tracer=``).
 TRACERS = ("embree", "embreex")
@@ -159,8 +162,11 @@ class Renderer:
         self._tracer: embree.Tracer | None = None
         self._emb: rtcs.EmbreeScene | None = None
         if tracer == "embree" and embree.available():
-            self._tracer = embree.Tracer(verts, faces)
-        else:
+            try:
+                self._tracer = embree.Tracer(verts, faces)
+            except RuntimeError as e:  # e.g. a mesh Embree refuses: embreex's own handling
+                log.warning("Embree called directly refused this scene (%s); using embreex", e)
+        if self._tracer is None:
             # robust=False: Embree's default traversal, 0.79x the robust mode's time here; on
             # the default home 1.3e-4 of primary hits land on another face, all but 3.4e-8 of
             # the same instance, and no hit turns into a miss or back (bench/shading.py)

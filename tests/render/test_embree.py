@@ -115,3 +115,16 @@ def test_tracer_releases_and_refuses_after_close(home: Scene) -> None:
     tr.close()  # twice is harmless
     with pytest.raises(RuntimeError, match="closed"):
         tr.intersect(o, d)
+
+
+def test_a_scene_embree_refuses_falls_back_to_embreex(
+    home: Scene, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def refuse(*_: object, **__: object) -> None:
+        raise RuntimeError("Embree refused the buffers")
+
+    monkeypatch.setattr(embree, "Tracer", refuse)
+    r = Renderer(home)
+    assert r.tracer == "embreex"
+    o, d = _rays(home, 50, seed=8)
+    assert (r.cast(o, d).face >= 0).any()
