@@ -56,6 +56,7 @@ from simview.eval.config import demo_config
 from simview.eval.metrics import sample_queries, score_rankings
 from simview.eval.pool import pool_context_crops
 from simview.eval.twins import identical_sets
+from simview.eval.twins import twin_scores as score_ids  # bench/query_context.py imports it
 from simview.images import open_rgb
 from simview.memory import encoding
 from simview.memory.context import calibrate, rank_with_context
@@ -195,43 +196,6 @@ def score(
     """Mean over trials of mAP / top-1 / same-category / twin shares, twins and others."""
     r = rank_with_context(mem, q_obj, q_ctx, weight, ranked=len(mem.segment_ids))
     return score_ids(r.ids, pool_ids, cats, twins, trials, per_trial, seed) | {"weight": weight}
-
-
-def score_ids(
-    ranked: np.ndarray,
-    pool_ids: np.ndarray,
-    cats: dict[int, str],
-    twins: dict[int, int],
-    trials: int,
-    per_trial: int,
-    seed: int,
-) -> dict[str, float]:
-    """:func:`score` of given rankings ((Q, instances) ids, best first, one row a pool query)."""
-    out: dict[str, list[float]] = {}
-    for t in range(trials):
-        rows = sample_queries(pool_ids, per_trial, seed + t)
-        in_set = np.asarray([int(i) in twins for i in pool_ids[rows]])
-        for part, sel in (("all", rows), ("twins", rows[in_set]), ("others", rows[~in_set])):
-            if not len(sel):
-                continue
-            s = score_rankings(pool_ids[sel], ranked[sel], cats)
-            top = ranked[sel, 0]
-            twin = np.mean(
-                [
-                    int(g) in twins and twins.get(int(a)) == twins[int(g)] and a != g
-                    for g, a in zip(pool_ids[sel], top, strict=True)
-                ]
-            )
-            for k, v in (
-                ("map", s.map),
-                ("top1", s.top_k[1]),
-                ("same_category", s.errors.same_category),
-                ("other_category", s.errors.other_category),
-                ("twin", float(twin)),
-                ("queries", float(len(sel))),
-            ):
-                out.setdefault(f"{part}.{k}", []).append(float(v))
-    return {k: round(float(np.mean(v)), 4) for k, v in out.items()}
 
 
 def verify_on_context(

@@ -56,6 +56,21 @@ def _add_settings(p: argparse.ArgumentParser) -> None:
     g.add_argument("--headings", type=int, default=None, help="headings per exploration point")
     g.add_argument("--size", type=parse_size, default=None, help="exploration frame WxH")
     g.add_argument(
+        "--pitch",
+        type=float,
+        nargs="+",
+        default=None,
+        help="camera pitches in degrees at every exploration heading (default 0; e.g. 0 -45 "
+        "adds a frame looking down)",
+    )
+    g.add_argument(
+        "--fill",
+        action="store_const",
+        const=True,
+        default=None,
+        help="also explore free space the grid leaves uncovered (fill points)",
+    )
+    g.add_argument(
         "--presets",
         type=_none_or_csv,
         default=None,
@@ -130,6 +145,7 @@ _FLAGS = {
     "spacing": ("explore", "spacing"),
     "headings": ("explore", "headings"),
     "size": ("explore", "size"),
+    "fill": ("explore", "fill"),
     "presets": ("ari", "presets"),
     "verify": ("verify", "enabled"),
     "verify_rows": ("verify", "rows"),
@@ -154,6 +170,8 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         else:
             o[name] = value
 
+    if getattr(args, "pitch", None) is not None:
+        put("explore", "pitches", tuple(float(p) for p in args.pitch))
     for dest, (section, name) in _FLAGS.items():
         v = getattr(args, dest, None)
         if v is not None:

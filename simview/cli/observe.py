@@ -108,6 +108,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--max-points", type=int, default=None, help="visit a seeded random subset of N points"
     )
     p.add_argument(
+        "--fill",
+        action="store_true",
+        help="also visit free space the grid leaves uncovered (narrow strips between furniture "
+        "and walls): no free cell farther than one spacing from a point",
+    )
+    p.add_argument(
         "--frames-only",
         action="store_true",
         help="record posed RGB-D frames (rgb/, 16-bit depth/ in mm, poses.json, intrinsics.json) "
@@ -213,6 +219,7 @@ def _explore(args: argparse.Namespace) -> int:
         free_space=fs_cfg,
         crops=crop_cfg,
         context=args.context,
+        fill=args.fill,
     )
     if args.frames_only:
         return _record(args, cfg)

@@ -93,8 +93,9 @@ class BuiltHome:
 
 def _explore_cfg(cfg: ExploreSettings) -> ExploreConfig:
     return ExploreConfig(
-        spacing=cfg.spacing, headings=cfg.headings, width=cfg.size[0], height=cfg.size[1]
-    )
+        spacing=cfg.spacing, headings=cfg.headings, width=cfg.size[0], height=cfg.size[1],
+        pitches=cfg.pitches, fill=cfg.fill,
+    )  # fmt: skip
 
 
 def _frames(home: HomeSource, cache: StageCache, cfg: EvalConfig, b: BuiltMapSettings) -> Path:
@@ -110,7 +111,7 @@ def _frames(home: HomeSource, cache: StageCache, cfg: EvalConfig, b: BuiltMapSet
 
     key = {
         "scene": stages._scene_fp(scene_dir),
-        "explore": dataclasses.asdict(ecfg),
+        "explore": {k: v for k, v in dataclasses.asdict(ecfg).items() if k != "fill" or v},
         "noise": None if noise is None else dataclasses.asdict(noise),
     }
     cache.run(home, "frames", key, out.with_name("frames.stamp.json"), [out / "poses.json"], run)

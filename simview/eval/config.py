@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from simview.errors import SimViewError
-from simview.validate import frame_size, positive
+from simview.validate import frame_size, in_range, positive
 
 __all__ = [
     "DEMO_BUDGETS",
@@ -54,12 +54,18 @@ class ExploreSettings:
         size: (width, height) of exploration frames (demo 320x240; paper 640x480).
         context: also keep context crops grown this factor (docs/context.md): memories then
             hold context features and retrieval combines both; None (default, the paper) none.
+        pitches: camera pitch angles in degrees at every heading (default (0,), the paper's
+            level camera; e.g. (0, -45) adds a frame looking down, docs/benchmarks.md).
+        fill: also visit fill points where the grid leaves free space uncovered
+            (:func:`simview.observe.explore.exploration_points`; default off).
     """
 
     spacing: float = 0.6
     headings: int = 8
     size: tuple[int, int] = (320, 240)
     context: float | None = None
+    pitches: tuple[float, ...] = (0.0,)
+    fill: bool = False
 
 
 @dataclass(frozen=True)
@@ -230,6 +236,8 @@ SETTINGS_KEYS: tuple[tuple[str, str, str], ...] = (
     ("nav_per_instance", "nav", "per_instance"),
     ("nav_seed", "nav", "seed"),
     ("nav_figures", "nav", "figures"),
+    ("explore_pitches", "explore", "pitches"),
+    ("explore_fill", "explore", "fill"),
 )
 _PATH = {key: (section, name) for key, section, name in SETTINGS_KEYS}
 
@@ -290,6 +298,10 @@ class EvalConfig:
             raise SimViewError(f"finetune-runs must be >= 1, got {self.finetune.runs}")
         positive(self.explore.spacing, "explore spacing")
         frame_size(*self.explore.size, "exploration frame size")
+        if not self.explore.pitches:
+            raise SimViewError("--pitch needs at least one angle")
+        for p in self.explore.pitches:
+            in_range(p, "--pitch", -90, 90, lo_open=True, hi_open=True, unit="degrees")
         for lst, what in ((self.encoders, "--encoders"), (self.finetune.backbones, "--backbones")):
             seen: set[str] = set()
             for e in lst or ():
@@ -402,6 +414,8 @@ _COMPARED = (
     ("explore_spacing", "exploration grid spacing (m)"),
     ("explore_headings", "headings per exploration point"),
     ("explore_size", "exploration frame size (px)"),
+    ("explore_pitches", "camera pitches at each heading (degrees)"),
+    ("explore_fill", "fill points where the grid leaves free space uncovered"),
     ("query_pool", "goal images rendered per instance (trials sample K of them)"),
     ("queries_per_instance", "queries per instance per trial (K)"),
     ("trials", "trials"),

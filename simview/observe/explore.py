@@ -63,6 +63,8 @@ class ExploreConfig:
         crops: crop filters.
         context: also write each crop's context crop (``context/*.png``,
             :mod:`simview.observe.context`) grown by this factor; None (default) writes none.
+        fill: also visit fill points where the lattice leaves free space uncovered
+            (:func:`exploration_points`; off by default, the paper's lattice).
     """
 
     spacing: float = 0.30
@@ -81,6 +83,7 @@ class ExploreConfig:
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
     crops: CropConfig = field(default_factory=CropConfig)
     context: float | None = None
+    fill: bool = False
 
     def __post_init__(self) -> None:
         """Reject impossible settings with one clear line."""
@@ -138,15 +141,25 @@ class ExploreResult:
         )
 
 
-def exploration_points(fs: FreeSpace, spacing: float) -> np.ndarray:
-    """Points of a square lattice with pitch ``spacing`` that fall in free cells.
+def exploration_points(fs: FreeSpace, spacing: float, fill: bool = False) -> np.ndarray:
+    """Points of a square lattice with pitch ``spacing`` that fall in free cells, and fill points.
 
     The lattice is centred on the bounding box of the free region (so the leftover margin is
     split evenly) and enumerated row-major: z ascending, then x ascending.
 
+    With ``fill``, free space the lattice leaves uncovered gets points too: while some free cell
+    is farther than ``spacing`` from every point, the farthest such cell (the first in row-major
+    order on a tie) becomes a point. Lattice points that fall on furniture or walls leave narrow
+    free strips — between a dining table and the wall, around a bed — with no point at all; fill
+    points put the robot there (on the demo homes' 0.6 m grid: 7–15 points a floor, ~10 %; on
+    the paper's 0.3 m grid 10–27). A lattice covers its open floor within ``spacing / sqrt(2)``,
+    so open floor gets none. The lattice points come first, in their order, then the fill points
+    in the order added, so a home's lattice frames keep their ids.
+
     Args:
         fs: free-space map.
         spacing: lattice pitch in metres (> 0).
+        fill: add the fill points.
 
     Returns:
         (N, 2) float64 world (x, z) in metres.
@@ -166,7 +179,33 @@ def exploration_points(fs: FreeSpace, spacing: float) -> np.ndarray:
     z0 = zmin + ((zmax - zmin) - (nz - 1) * spacing) / 2.0
     zz, xx = np.meshgrid(z0 + np.arange(nz) * spacing, x0 + np.arange(nx) * spacing, indexing="ij")
     pts = np.stack([xx.ravel(), zz.ravel()], axis=1)
-    return pts[fs.is_free(pts[:, 0], pts[:, 1])]
+    lattice = pts[fs.is_free(pts[:, 0], pts[:, 1])]
+    if not fill:
+        return lattice
+    cells = fs.free_cells_world()
+    return np.concatenate([lattice, fill_points(cells, lattice, spacing)])
+
+
+def fill_points(cells: np.ndarray, points: np.ndarray, radius: float) -> np.ndarray:
+    """(K, 2) cells that bring every cell within ``radius`` of a point (farthest first).
+
+    Args:
+        cells: (M, 2) x–z centres of the free cells, row-major.
+        points: (N, 2) the points already there (may be empty).
+        radius: metres.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(points):
+        dist = cKDTree(points).query(cells)[0]
+    else:
+        dist = np.full(len(cells), np.inf)
+    added: list[np.ndarray] = []
+    while len(cells) and dist.max() > radius:
+        k = int(np.argmax(dist))
+        added.append(cells[k])
+        dist = np.minimum(dist, np.hypot(cells[:, 0] - cells[k, 0], cells[:, 1] - cells[k, 1]))
+    return np.array(added, np.float64).reshape(-1, 2)
 
 
 def select_points(n: int, max_points: int | None, seed: int) -> np.ndarray:
@@ -388,7 +427,7 @@ def explore(
             floors = list(free_space)
         fs = floors[0]
         t_fs = time.perf_counter() - t0
-        per_floor = [exploration_points(f, cfg.spacing) for f in floors]
+        per_floor = [exploration_points(f, cfg.spacing, cfg.fill) for f in floors]
         points = np.concatenate(per_floor) if len(floors) > 1 else per_floor[0]
         point_floor = np.repeat(np.arange(len(floors)), [len(p) for p in per_floor])
         if len(points) == 0:

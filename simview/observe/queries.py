@@ -333,6 +333,10 @@ def _do_instance(
     return instance_id, out, attempts, rejected
 
 
+def _filled(conf: dict[str, object]) -> str:
+    return ", with fill points" if conf.get("fill") else ""
+
+
 def exploration_points_for(
     fs: FreeSpace, obs_dir: str | os.PathLike[str] | None, spacing: float
 ) -> tuple[np.ndarray, str]:
@@ -351,8 +355,8 @@ def exploration_points_for(
     if summ.is_file():
         conf = json.loads(summ.read_text()).get("config") or {}
         if "spacing" in conf:
-            pts.append(exploration_points(fs, float(conf["spacing"])))
-            src += f" + its exploration grid (spacing {conf['spacing']} m)"
+            pts.append(exploration_points(fs, float(conf["spacing"]), bool(conf.get("fill"))))
+            src += f" + its exploration grid (spacing {conf['spacing']} m{_filled(conf)})"
     return np.unique(np.concatenate(pts), axis=0), src
 
 
@@ -379,8 +383,8 @@ def exploration_points_per_floor(
         conf = json.loads(summ.read_text()).get("config") or {}
         if "spacing" in conf:
             for mine, f in zip(out, floors, strict=True):
-                mine.append(exploration_points(f, float(conf["spacing"])))
-            src += f" + its exploration grid (spacing {conf['spacing']} m)"
+                mine.append(exploration_points(f, float(conf["spacing"]), bool(conf.get("fill"))))
+            src += f" + its exploration grid (spacing {conf['spacing']} m{_filled(conf)})"
     return [np.unique(np.concatenate(p), axis=0) for p in out], src
 
 

@@ -189,7 +189,7 @@ def record_frames(
             floors = [free_space]
         else:
             floors = list(free_space)
-        per_floor = [exploration_points(f, cfg.spacing) for f in floors]
+        per_floor = [exploration_points(f, cfg.spacing, cfg.fill) for f in floors]
         points = np.concatenate(per_floor) if len(floors) > 1 else per_floor[0]
         if len(points) == 0:
             raise SimViewError(f"no exploration point in {scene.name!r}; use a smaller --spacing")

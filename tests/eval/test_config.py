@@ -27,7 +27,7 @@ DEMO = json.loads(
     '["figures", 90.0]], "verify": false, "verify_rows": ["simview", "pretrained", '
     '"keypoints"], "verify_queries_per_instance": 2, "verify_top": 5, "verify_views": 3, '
     '"verify_features": "aliked", "navigate": false, "nav_per_instance": 3, "nav_seed": 0, '
-    '"nav_figures": 1, "n_finetune_runs": 1}'
+    '"nav_figures": 1, "explore_pitches": [0.0], "explore_fill": false, "n_finetune_runs": 1}'
 )
 PAPER = {
     **DEMO,
@@ -112,3 +112,32 @@ def test_paper_settings_and_differences():
 def test_non_finite_or_non_positive_spacing_is_refused(spacing):
     with pytest.raises(SimViewError, match="spacing"):
         EvalConfig().replace(explore={"spacing": spacing})
+
+
+def test_cli_exploration_pitch_and_fill_map_onto_the_config():
+    from simview.cli.evaluate import _overrides
+    from simview.cli.main import build_parser
+
+    for cmd in (["evaluate", "--homes", "h", "--out", "o"], ["demo", "--out", "o"]):
+        args = build_parser().parse_args([*cmd, "--pitch", "0", "-45", "--fill"])
+        cfg = EvalConfig().replace(**_overrides(args))
+        assert cfg.explore.pitches == (0.0, -45.0) and cfg.explore.fill
+        rec = settings_record(cfg)
+        assert rec["explore_pitches"] == [0.0, -45.0] and rec["explore_fill"] is True
+        diffs = differences_from_paper(cfg)
+        assert any(d.startswith("camera pitches at each heading") for d in diffs)
+        plain = EvalConfig().replace(**_overrides(build_parser().parse_args(cmd)))
+        assert plain.explore.pitches == (0.0,) and not plain.explore.fill
+    for bad in ((), (0.0, 90.0)):
+        with pytest.raises(SimViewError, match="--pitch"):
+            EvalConfig().replace(explore={"pitches": bad})
+
+
+def test_exploration_cache_key_keeps_old_runs_and_tells_new_settings_apart():
+    from simview.eval.stages import explore_key
+    from simview.observe.explore import ExploreConfig
+
+    plain = explore_key(ExploreConfig(spacing=0.6))
+    assert "fill" not in plain and "context" not in plain  # keys of runs cached before
+    assert explore_key(ExploreConfig(spacing=0.6, fill=True))["fill"] is True
+    assert explore_key(ExploreConfig(spacing=0.6, pitches=(0.0, -45.0))) != plain

@@ -18,7 +18,7 @@ from simview.observe.explore import (
     frame_seed,
     frame_tasks,
 )
-from simview.observe.freespace import compute_free_space
+from simview.observe.freespace import FreeSpace, compute_free_space
 from simview.observe.table import OBS_SCHEMA, read_table
 from simview.render import Camera, Pose
 
@@ -247,3 +247,64 @@ def test_no_crop_at_all_is_an_error(room, fs, tmp_path):
             free_space=fs,
         )
     assert not (Path(tmp_path) / "o" / "observations.parquet").exists()
+
+
+def _ring(width_cells: int = 5) -> FreeSpace:
+    """A 4 x 4 m free square with a 3 x 3 m block in its middle: a strip around it."""
+    n = 80  # 0.05 m cells
+    grid = np.ones((n, n), bool)
+    grid[width_cells : n - width_cells, width_cells : n - width_cells] = False
+    return FreeSpace(grid, 0.0, 0.0, 0.05, 0.0)
+
+
+def _farthest(fs: FreeSpace, pts: np.ndarray) -> float:
+    cells = fs.free_cells_world()
+    return float(np.min(np.hypot(*(cells[:, None, :] - pts[None]).transpose(2, 0, 1)), 1).max())
+
+
+def test_fill_points_cover_the_strip_the_lattice_misses():
+    fs, spacing = _ring(), 1.0
+    lattice = exploration_points(fs, spacing)
+    filled = exploration_points(fs, spacing, fill=True)
+    r = spacing
+    assert _farthest(fs, lattice) > 1.4 * r  # the lattice leaves much of the strip far away
+    assert len(filled) > len(lattice) and _farthest(fs, filled) <= r + 1e-9
+    # lattice points first, unchanged; fill points on free cell centres, none twice
+    assert np.array_equal(filled[: len(lattice)], lattice)
+    added = filled[len(lattice) :]
+    assert fs.is_free(added[:, 0], added[:, 1]).all()
+    on_centre = (added / fs.cell - 0.5) % 1.0
+    assert np.allclose(np.minimum(on_centre, 1 - on_centre), 0, atol=1e-6)
+    assert len(np.unique(added, axis=0)) == len(added)
+    assert np.array_equal(exploration_points(fs, spacing, fill=True), filled)  # deterministic
+
+
+def test_fill_adds_nothing_where_the_lattice_covers_the_free_space():
+    fs = FreeSpace(np.ones((60, 60), bool), 0.0, 0.0, 0.05, 0.0)  # 3 x 3 m, all free
+    for spacing in (0.45, 0.7, 0.8):  # the lattice centred, margins under a spacing
+        lattice = exploration_points(fs, spacing)
+        assert np.array_equal(exploration_points(fs, spacing, fill=True), lattice)
+
+
+def test_fill_points_with_no_lattice_point_at_all():
+    fs = _ring(width_cells=3)  # a 0.15 m strip: no lattice point of 1.7 m falls in it
+    assert len(exploration_points(fs, 1.7)) == 0
+    filled = exploration_points(fs, 1.7, fill=True)
+    assert len(filled) > 0 and _farthest(fs, filled) <= 1.7 + 1e-9
+
+
+def test_explore_with_fill_visits_the_fill_points_and_records_it(room, fs, tmp_path):
+    lattice = exploration_points(fs, 1.2)
+    filled = exploration_points(fs, 1.2, fill=True)
+    assert len(filled) > len(lattice)
+    cfg = ExploreConfig(spacing=1.2, headings=2, workers=1, fill=True, **SMALL)
+    res = explore(room, tmp_path / "o", cfg, free_space=fs)
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["config"]["fill"] is True and s["points"] == len(filled)
+    assert res.frames == 2 * len(filled)
+    # the query generator keeps goal images away from the fill points too
+    from simview.observe.queries import exploration_points_for
+
+    pts, src = exploration_points_for(fs, tmp_path / "o", 1.2)
+    near = np.min(np.hypot(*(filled[:, None, :] - pts[None]).transpose(2, 0, 1)), 1)
+    assert near.max() < 1e-9 and "with fill points" in src

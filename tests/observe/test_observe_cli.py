@@ -119,3 +119,15 @@ def test_queries_with_the_phone_camera(scene_dir, tmp_path, capsys):
     assert main([*argv, "--out", str(tmp_path / "x"), "--phone-off", "lens-flare",
                  "--camera", "phone"]) == 2  # fmt: skip
     assert "unknown phone effect" in capsys.readouterr().err
+
+
+def test_explore_fill_flag_adds_the_fill_points(scene_dir, tmp_path, capsys):
+    out = {}
+    for name, extra in (("grid", []), ("fill", ["--fill"])):
+        obs = tmp_path / name
+        rc = main(["explore", str(scene_dir), "--out", str(obs), "--spacing", "1.2",
+                   "--headings", "2", *extra, *SMALL])  # fmt: skip
+        assert rc == 0, capsys.readouterr().err
+        out[name] = json.loads((obs / "summary.json").read_text())
+    assert out["fill"]["config"]["fill"] is True and out["grid"]["config"]["fill"] is False
+    assert out["fill"]["points"] > out["grid"]["points"]
