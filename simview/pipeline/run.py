@@ -104,7 +104,8 @@ class PipelineConfig:
         return json.loads(
             json.dumps(
                 {
-                    "explore": asdict(self.explore),
+                    # fill off is left out: runs started before it existed still resume
+                    "explore": {k: v for k, v in asdict(self.explore).items() if k != "fill" or v},
                     "finetune": self.finetune.to_dict() | {"progress": None},
                     "prune": None if self.prune is None else asdict(self.prune),
                     "batch_size": self.batch_size,
