@@ -111,7 +111,7 @@ def _frames(home: HomeSource, cache: StageCache, cfg: EvalConfig, b: BuiltMapSet
 
     key = {
         "scene": stages._scene_fp(scene_dir),
-        "explore": {k: v for k, v in dataclasses.asdict(ecfg).items() if k != "fill" or v},
+        "explore": ecfg.key(),
         "noise": None if noise is None else dataclasses.asdict(noise),
     }
     cache.run(home, "frames", key, out.with_name("frames.stamp.json"), [out / "poses.json"], run)

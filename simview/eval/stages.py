@@ -202,19 +202,6 @@ def _weights_fp(spec: str) -> Any:
 # ------------------------------------------------------------------------ observations, queries
 
 
-def explore_key(ecfg: ExploreConfig) -> dict[str, object]:
-    """The cache key of an exploration's settings; settings added later, when off, leave it out.
-
-    So runs without context crops or fill points keep the keys they were cached under.
-    """
-    ekey = dataclasses.asdict(ecfg)
-    if ekey.get("context") is None:
-        ekey.pop("context", None)
-    if not ekey.get("fill"):
-        ekey.pop("fill", None)
-    return ekey
-
-
 def explore(home: HomeSource, cache: StageCache, cfg: ExploreSettings) -> Path:
     """The home's observation directory: given, or explored (``work/<home>/explore``)."""
     if home.obs_dir is not None:
@@ -237,7 +224,9 @@ def explore(home: HomeSource, cache: StageCache, cfg: ExploreSettings) -> Path:
         res = run_explore(load_scene(scene_dir), out, ecfg, scene_dir=scene_dir, overwrite=True)
         cache.say(f"[{home.name}] {res.line()}")
 
-    ekey = explore_key(ecfg)
+    ekey = ecfg.key()
+    if ekey.get("context") is None:
+        ekey.pop("context", None)  # runs without context crops keep their cache keys
     key = {"scene": _scene_fp(scene_dir), "explore": ekey}
     stamp = work_dir / "explore.stamp.json"
     cache.run(home, "explore", key, stamp, [out / "observations.parquet"], run)

@@ -108,6 +108,13 @@ class ExploreConfig:
             raise SimViewError(f"--workers must be >= 1, got {self.workers}")
         Camera(self.width, self.height, self.hfov)  # validates size and hfov
 
+    def key(self) -> dict[str, object]:
+        """The settings as a cache / resume key: ``asdict``, less ``fill`` when off.
+
+        So explorations cached or started before fill points existed keep their keys.
+        """
+        return {k: v for k, v in asdict(self).items() if k != "fill" or v}
+
 
 @dataclass(frozen=True)
 class ExploreResult:

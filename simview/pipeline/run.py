@@ -104,8 +104,7 @@ class PipelineConfig:
         return json.loads(
             json.dumps(
                 {
-                    # fill off is left out: runs started before it existed still resume
-                    "explore": {k: v for k, v in asdict(self.explore).items() if k != "fill" or v},
+                    "explore": self.explore.key(),
                     "finetune": self.finetune.to_dict() | {"progress": None},
                     "prune": None if self.prune is None else asdict(self.prune),
                     "batch_size": self.batch_size,

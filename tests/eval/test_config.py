@@ -134,10 +134,13 @@ def test_cli_exploration_pitch_and_fill_map_onto_the_config():
 
 
 def test_exploration_cache_key_keeps_old_runs_and_tells_new_settings_apart():
-    from simview.eval.stages import explore_key
+    import dataclasses
+
     from simview.observe.explore import ExploreConfig
 
-    plain = explore_key(ExploreConfig(spacing=0.6))
-    assert "fill" not in plain and "context" not in plain  # keys of runs cached before
-    assert explore_key(ExploreConfig(spacing=0.6, fill=True))["fill"] is True
-    assert explore_key(ExploreConfig(spacing=0.6, pitches=(0.0, -45.0))) != plain
+    plain = ExploreConfig(spacing=0.6).key()
+    old = dataclasses.asdict(ExploreConfig(spacing=0.6))
+    old.pop("fill")
+    assert plain == old  # the key of runs cached or started before fill points existed
+    assert ExploreConfig(spacing=0.6, fill=True).key()["fill"] is True
+    assert ExploreConfig(spacing=0.6, pitches=(0.0, -45.0)).key() != plain
