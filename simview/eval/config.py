@@ -67,6 +67,10 @@ class ExploreSettings:
     pitches: tuple[float, ...] = (0.0,)
     fill: bool = False
 
+    def __post_init__(self) -> None:
+        """Pitches as floats, so (0, -45) and (0.0, -45.0) are one setting (and one cache key)."""
+        object.__setattr__(self, "pitches", tuple(float(p) for p in self.pitches))
+
 
 @dataclass(frozen=True)
 class QuerySettings:

@@ -161,7 +161,8 @@ def exploration_points(fs: FreeSpace, spacing: float, fill: bool = False) -> np.
     points put the robot there (on the demo homes' 0.6 m grid: 7–15 points a floor, ~10 %; on
     the paper's 0.3 m grid 10–27). A lattice covers its open floor within ``spacing / sqrt(2)``,
     so open floor gets none. The lattice points come first, in their order, then the fill points
-    in the order added, so a home's lattice frames keep their ids.
+    in the order added (per floor: on a home of several floors, a floor's fill points come
+    before the next floor's lattice, so only a one-floor home keeps its lattice frames' ids).
 
     Args:
         fs: free-space map.

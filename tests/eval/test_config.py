@@ -139,8 +139,14 @@ def test_exploration_cache_key_keeps_old_runs_and_tells_new_settings_apart():
     from simview.observe.explore import ExploreConfig
 
     plain = ExploreConfig(spacing=0.6).key()
-    old = dataclasses.asdict(ExploreConfig(spacing=0.6))
-    old.pop("fill")
-    assert plain == old  # the key of runs cached or started before fill points existed
+    # the fields of ExploreConfig before fill points existed (commit 4708b8f), in order
+    old = ["spacing", "camera_height", "headings", "pitches", "hfov", "width", "height",
+           "max_points", "seed", "workers", "compress_level", "lighting", "photo_variation",
+           "free_space", "crops", "context"]  # fmt: skip
+    assert list(plain) == old and plain["pitches"] == (0.0,) and plain["context"] is None
+    assert plain == {
+        k: v for k, v in dataclasses.asdict(ExploreConfig(spacing=0.6)).items() if k in old
+    }
+    assert EvalConfig().replace(explore={"pitches": (0, -45)}).explore.pitches == (0.0, -45.0)
     assert ExploreConfig(spacing=0.6, fill=True).key()["fill"] is True
     assert ExploreConfig(spacing=0.6, pitches=(0.0, -45.0)).key() != plain
