@@ -40,6 +40,7 @@ import numpy as np
 
 from simview.eval.config import demo_config
 from simview.eval.pool import pool_context_crops
+from simview.eval.scoring import rank_pool
 from simview.eval.twins import identical_sets, twin_scores
 from simview.memory.context import calibrate, rank_with_context
 from simview.memory.encoding import build_encoder, embed
@@ -130,9 +131,9 @@ def run_home(base: Path, work: Path, home: str, variants: list[str], pretrained:
         if pretrained:
             pmem, _ = _memory(work / home / f"{v}-pretrained-mem", obs, "effnet-lite0", False)
             qp = np.load(hw / "qfeat" / "effnet-lite0.npy")
-            r = rank_with_context(pmem, qp, qp, 0.0, ranked=len(pmem.segment_ids))
+            ids = rank_pool(pmem, qp, len(pmem.segment_ids)).ids  # no context features
             res["pretrained"] = twin_scores(
-                r.ids, pool_ids, cats, twins, cfg.trials, cfg.queries.per_trial, cfg.queries.seed
+                ids, pool_ids, cats, twins, cfg.trials, cfg.queries.per_trial, cfg.queries.seed
             )
         views = read_observations(obs, columns=("instance_id",)).array("instance_id", np.int64)
         res["views_per_twin"] = {
@@ -176,6 +177,9 @@ def main() -> None:
     for v in args.variants:
         if v not in VARIANTS:
             raise SystemExit(f"unknown variant {v!r}; one of {', '.join(VARIANTS)}")
+    for home in args.homes:
+        if not (args.base / "work" / home / "qfeat").is_dir():
+            raise SystemExit(f"{args.base}: no finished demo output for {home} (work/{home}/qfeat)")
     path = args.work / "results.json"
     allres = json.loads(path.read_text()) if path.is_file() else {}
     for home in args.homes:
