@@ -8,7 +8,7 @@ one thread where PyTorch did 16.1 (90.1 vs 27.5 on two threads; 2-core AMD EPYC,
 ``bench/embed.py``), with features within 1e-5 of PyTorch's (docs/benchmarks.md, "Embedding").
 
 :func:`inference` returns what to call instead of the module: an ONNX Runtime session made
-from the module (exported once per module, input shape and thread count, and again when its
+from the module (exported once per module and input shape, and again when its
 parameters change in place, as an optimiser step does), or the module itself when
 
 - ``onnxruntime`` is not installed, or the environment sets ``SIMVIEW_ONNXRUNTIME=0``;
@@ -21,6 +21,14 @@ container such as the ``nn.Sequential`` of :meth:`~simview.models.base.Encoder.s
 training mode while its layers are not, and restoring it recursively would put them all in
 training mode). Sessions do not spin their threads between runs (``allow_spinning = 0``), so
 they leave the cores to the renderer when embedding is streamed beside exploration.
+
+The module is exported once with a free batch axis, and each batch size gets its own session
+with that axis fixed (``add_free_dimension_override_by_name``): with every shape known, ONNX
+Runtime plans its blocked-layout kernels for the whole graph and EfficientNet-Lite0's frozen
+trunk ran in 10.3 ms a crop instead of 14.5 at batch 32 on one thread (the outputs bit for
+bit the same; 2-core AMD EPYC, 2026-12-18, docs/benchmarks.md "Embedding"). A session costs
+well under a second to make; at most :data:`SESSIONS_PER_MODULE` are kept per module (a run
+uses one or two batch sizes: its batch and the last, shorter one).
 """
 
 from __future__ import annotations
@@ -42,6 +50,11 @@ ENV = "SIMVIEW_ONNXRUNTIME"
 
 Forward = Callable[[torch.Tensor], torch.Tensor]
 
+#: Sessions (and exported models) kept per module; the least recently made go first.
+SESSIONS_PER_MODULE = 6
+
+#: per module: "models": input shape -> (state, ONNX bytes); "sessions": (shape, batch,
+#: threads) -> (state, session)
 _sessions: weakref.WeakKeyDictionary[nn.Module, dict[Any, Any]] = weakref.WeakKeyDictionary()
 _failed: weakref.WeakSet[nn.Module] = weakref.WeakSet()
 
@@ -68,9 +81,8 @@ def _state_key(module: nn.Module) -> tuple[tuple[int, int], ...]:
     return tuple((id(t), int(t._version)) for t in ts)
 
 
-def _export(module: nn.Module, shape: tuple[int, ...], threads: int) -> Any:
-    import onnxruntime as ort
-
+def _export(module: nn.Module, shape: tuple[int, ...]) -> bytes:
+    """The ONNX model of ``module`` for inputs (batch, *shape), the batch axis left free."""
     flags = {m: m.training for m in module.modules()}
     buf = io.BytesIO()
     try:
@@ -85,12 +97,20 @@ def _export(module: nn.Module, shape: tuple[int, ...], threads: int) -> Any:
     finally:
         for m, f in flags.items():
             m.training = f  # per layer: train(f) would recurse into the children
+    return buf.getvalue()
+
+
+def _session(model: bytes, batch: int, threads: int) -> Any:
+    """A CPU session of ``model`` with its batch axis fixed to ``batch``."""
+    import onnxruntime as ort
+
     so = ort.SessionOptions()
     so.intra_op_num_threads = max(1, threads)
     so.inter_op_num_threads = 1
     so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    so.add_free_dimension_override_by_name("batch", batch)
     so.log_severity_level = 3
-    return ort.InferenceSession(buf.getvalue(), so, providers=["CPUExecutionProvider"])
+    return ort.InferenceSession(model, so, providers=["CPUExecutionProvider"])
 
 
 def session_for(module: nn.Module, x: torch.Tensor) -> Any | None:
@@ -104,20 +124,34 @@ def session_for(module: nn.Module, x: torch.Tensor) -> Any | None:
         or not available()
     ):
         return None
+    batch = int(x.shape[0])
+    if batch == 0:
+        return None  # nothing to run; PyTorch gives the empty output
     threads = torch.get_num_threads()
     shape = tuple(int(s) for s in x.shape[1:])
-    per = _sessions.setdefault(module, {})
+    per = _sessions.setdefault(module, {"models": {}, "sessions": {}})
+    models, sessions = per["models"], per["sessions"]
     state = _state_key(module)
-    got = per.get((shape, threads))
+    key = (shape, batch, threads)
+    got = sessions.get(key)
     if got is not None and got[0] == state:
         return got[1]
     try:
-        sess = _export(module, shape, threads)
+        model = models.get(shape)
+        if model is None or model[0] != state:
+            model = (state, _export(module, shape))
+            models.pop(shape, None)
+            models[shape] = model
+        sess = _session(model[1], batch, threads)
     except Exception as e:  # noqa: BLE001 - any export/session failure: PyTorch instead
         log.warning("%s: ONNX Runtime unavailable for it (%s); using PyTorch", type(module), e)
         _failed.add(module)
         return None
-    per[(shape, threads)] = (state, sess)
+    sessions.pop(key, None)
+    sessions[key] = (state, sess)
+    for kept in (sessions, models):
+        for k in list(kept)[: max(0, len(kept) - SESSIONS_PER_MODULE)]:
+            del kept[k]  # the least recently made
     return sess
 
 
@@ -138,4 +172,4 @@ def inference(module: nn.Module) -> Forward:
     return run
 
 
-__all__ = ["ENV", "Forward", "available", "inference", "session_for"]
+__all__ = ["ENV", "SESSIONS_PER_MODULE", "Forward", "available", "inference", "session_for"]

@@ -32,12 +32,27 @@ def test_onnx_runtime_gives_the_modules_outputs():
     with torch.inference_mode():
         want = net(x)
         got = run(x)
-        other = run(torch.randn(3, 3, 16, 16))  # another batch size: the same session
+        other = run(torch.randn(3, 3, 16, 16))  # another batch size: its own session
     assert got.shape == want.shape and other.shape == (3, 8)
     np.testing.assert_allclose(got.numpy(), want.numpy(), atol=1e-5)
     channels_last = x.contiguous(memory_format=torch.channels_last)
     with torch.inference_mode():
         np.testing.assert_allclose(run(channels_last).numpy(), want.numpy(), atol=1e-5)
+
+
+def test_each_batch_size_has_its_own_session_and_few_are_kept():
+    net = _net()
+    run = ort.inference(net)
+    with torch.inference_mode():
+        first = ort.session_for(net, torch.randn(4, 3, 16, 16))
+        assert ort.session_for(net, torch.randn(4, 3, 16, 16)) is first  # reused
+        assert ort.session_for(net, torch.randn(2, 3, 16, 16)) is not first
+        for b in range(1, ort.SESSIONS_PER_MODULE + 4):
+            x = torch.randn(b, 3, 16, 16)
+            np.testing.assert_allclose(run(x).numpy(), net(x).numpy(), atol=1e-5)
+        assert len(ort._sessions[net]["sessions"]) == ort.SESSIONS_PER_MODULE
+        assert len(ort._sessions[net]["models"]) == 1  # exported once for every batch size
+        assert run(torch.randn(0, 3, 16, 16)).shape == (0, 8)  # an empty batch: PyTorch
 
 
 def test_an_in_place_change_of_the_weights_is_seen():
