@@ -21,6 +21,7 @@ import os
 import re
 import secrets
 import shutil
+import stat
 import tempfile
 import time
 from collections.abc import Iterator, Sequence
@@ -167,6 +168,33 @@ def write_png(path: str | os.PathLike[str], image: np.ndarray, compress_level: i
             tmp, format="PNG", compress_level=compress_level
         )
     return path
+
+
+def resolve_paths(paths: Sequence[str | os.PathLike[str]]) -> list[str]:
+    """``os.path.realpath`` of many paths (``Path.resolve()`` but for symlink loops), each folder once.
+
+    A table of 26,000 crops in one folder costs one ``lstat`` a crop instead of one per path
+    component: each path's folder is resolved once and cached, and only a leaf that is itself a
+    symbolic link (or is ``.`` / ``..``, or does not exist) is resolved in full.
+    """
+    folders: dict[str, str] = {}
+    out = []
+    for p in paths:
+        s = os.fspath(p)
+        head, leaf = os.path.split(s)
+        if leaf in ("", ".", ".."):
+            out.append(os.path.realpath(s))
+            continue
+        real = folders.get(head)
+        if real is None:
+            real = folders[head] = os.path.realpath(head or ".")
+        cand = os.path.join(real, leaf)
+        try:
+            plain = not stat.S_ISLNK(os.lstat(cand).st_mode)
+        except OSError:  # missing: realpath decides (as Path.resolve does)
+            plain = False
+        out.append(cand if plain else os.path.realpath(cand))
+    return out
 
 
 def prepare_out_dir(

@@ -5,13 +5,21 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
 from simview.errors import SimViewError
-from simview.io import atomic_path, atomic_write, prepare_out_dir, write_json, write_png
+from simview.io import (
+    atomic_path,
+    atomic_write,
+    prepare_out_dir,
+    resolve_paths,
+    write_json,
+    write_png,
+)
 
 
 def test_atomic_write_replaces_with_usual_permissions(tmp_path):
@@ -147,3 +155,25 @@ def test_staged_dir_replaces_only_when_complete_and_locks(tmp_path):
     (tmp_path / "mine" / "thesis.tex").write_text("x")
     with pytest.raises(SimViewError, match="refusing to overwrite"):
         StagedDir(tmp_path / "mine", overwrite=True, marker="done").open()
+
+
+def test_resolve_paths_is_path_resolve(tmp_path, monkeypatch):
+    """Folders resolved once give what Path.resolve gives: links, .., missing files, cwd."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    (a / "x.png").write_bytes(b"x")
+    (tmp_path / "to_a").symlink_to(a)
+    (b / "y.png").symlink_to(a / "x.png")  # a leaf that is a link
+    (a / "out.png").symlink_to("/etc/passwd")
+    (a / "loop.png").symlink_to(a / "loop.png")
+    monkeypatch.chdir(b)
+    cases = [
+        a / "x.png", tmp_path / "to_a" / "x.png", b / "y.png", a / "out.png", a / "missing.png",
+        a / ".." / "a" / "x.png", tmp_path / "to_a" / ".." / "b", a / ".", a / "..",
+        "y.png", "x/../y.png", str(a / "x.png"),
+    ]  # fmt: skip
+    assert resolve_paths(cases) == [str(Path(c).resolve()) for c in cases]
+    loop = tmp_path / "to_a" / "loop.png"  # Path.resolve raises on a loop; realpath does not
+    assert resolve_paths([loop]) == [os.path.realpath(loop)]
+    assert resolve_paths([]) == []

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from simview.errors import SimViewError
+from simview.io import resolve_paths
 from simview.memory.files import InstanceRecord, vec3
 from simview.observe.table import read_observations as read_observation_table
 
@@ -73,8 +74,10 @@ def fingerprint(table_path: Path, crops: Sequence[str]) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     root = table_path.parent
+    inside = str(root).rstrip(os.sep) + os.sep
     for c in crops:
-        h.update(f"\0{os.path.relpath(c, root)}\0{os.path.getsize(c)}".encode())
+        rel = c[len(inside) :] if c.startswith(inside) else os.path.relpath(c, root)
+        h.update(f"\0{rel}\0{os.path.getsize(c)}".encode())
     return h.hexdigest()
 
 
@@ -115,10 +118,10 @@ def read_observations(obs_dir: Path | str) -> ObservationSet:
         )
     else:
         cat = np.full(len(obs_id), "unknown", dtype=object)
-    crops = np.asarray([str(c.resolve()) for c in table.files("crop")], object)
+    crops = np.asarray(resolve_paths(table.files("crop")), object)
     # Checking every crop first keeps a long embedding run from failing at its end.
     for c in crops:
-        if not Path(c).is_file():
+        if not os.path.isfile(c):
             raise SimViewError(f"{where}: crop file {c} does not exist")
 
     records: dict[int, InstanceRecord] = {}
@@ -155,9 +158,9 @@ def read_observations(obs_dir: Path | str) -> ObservationSet:
         if len(factors) != 1 or None in factors:
             raise SimViewError(f"{where}: context_factor must be one value for every row")
         factor = float(factors.pop())  # type: ignore[arg-type]
-        context = np.asarray([str(c.resolve()) for c in table.files("context")], object)
+        context = np.asarray(resolve_paths(table.files("context")), object)
         for c in context:
-            if not Path(c).is_file():
+            if not os.path.isfile(c):
                 raise SimViewError(f"{where}: context crop file {c} does not exist")
     return ObservationSet(
         d, obs_id, inst, cat, crops, records, scene, scene_dir, fs_dir, fp, context, factor

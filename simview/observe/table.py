@@ -28,7 +28,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from simview.errors import SimViewError
-from simview.io import StagedDir, atomic_path, write_json, write_png
+from simview.io import StagedDir, atomic_path, resolve_paths, write_json, write_png
 from simview.scene.types import Scene
 
 __all__ = [
@@ -320,8 +320,10 @@ def check_inside(d: Path, rels: Sequence[object], table: Path, column: str) -> N
                 f"table {table}: row {k} {column} path {rel!r} is absolute; paths must be "
                 "relative to the table's directory"
             )
-        target = (root / rel).resolve()
-        if target != root and root not in target.parents:
+    inside = str(root).rstrip(os.sep) + os.sep
+    targets = resolve_paths([os.path.join(root, str(rel)) for rel in rels])
+    for k, (rel, target) in enumerate(zip(rels, targets, strict=True)):
+        if target != str(root) and not target.startswith(inside):
             raise SimViewError(
                 f"table {table}: row {k} {column} path {rel!r} points outside {root}; "
                 "refusing to read it"

@@ -55,6 +55,11 @@ from simview.train.presets import get_preset
 
 log = logging.getLogger(__name__)
 
+#: Trunk rows per forward pass of the tail when re-registering: the stored parts (a
+#: registration batch each) are joined up to this many (on two threads 1.03 ms a row at 128
+#: against 1.18 at 32; 2-core AMD EPYC, 2026-12-18).
+TAIL_BATCH = 128
+
 PIPELINE_JSON = "pipeline.json"
 TIMINGS_JSON = "timings.json"
 
@@ -259,12 +264,23 @@ def tail_features(encoder: Any, info: TrunkInfo) -> tuple[np.ndarray, np.ndarray
         )
     ids, feats = [], []
     run = ort.inference(tail)  # ONNX Runtime when installed (simview.models.ort)
+    waiting: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def flush() -> None:
+        # a copy in float32: the parts are mapped read-only
+        x = torch.from_numpy(np.concatenate([np.asarray(p, np.float32) for _, p in waiting]))
+        f = run(x.contiguous(memory_format=torch.channels_last)).float()
+        feats.append((f / f.norm(dim=1, keepdim=True).clamp_min(1e-12)).numpy())
+        ids.extend(pid for pid, _ in waiting)
+        waiting.clear()
+
     with torch.inference_mode():
         for pid, part in info.iter_parts():
-            x = torch.from_numpy(np.array(part, np.float32))  # a copy: the part is mapped read-only
-            f = run(x.contiguous(memory_format=torch.channels_last)).float()
-            feats.append((f / f.norm(dim=1, keepdim=True).clamp_min(1e-12)).numpy())
-            ids.append(pid)
+            waiting.append((pid, part))
+            if sum(len(p) for p, _ in waiting) >= TAIL_BATCH:
+                flush()
+        if waiting:
+            flush()
     return np.concatenate(ids), np.concatenate(feats)
 
 

@@ -41,12 +41,25 @@ def _with_crop(src: Path, dst: Path, crop: str) -> Path:
     return dst
 
 
-@pytest.mark.parametrize("crop", ["../../etc/passwd", "/etc/passwd", "link/secret.png", None, ""])
+@pytest.mark.parametrize(
+    "crop",
+    [
+        "../../etc/passwd",
+        "/etc/passwd",
+        "link/secret.png",
+        "crops/leaf.png",
+        "crops/../..",
+        None,
+        "",
+    ],
+)
 def test_table_paths_must_stay_inside_the_directory(obs, tmp_path, crop):
     secret = tmp_path / "secret.png"
     secret.write_bytes(b"x")
     d = _with_crop(obs, tmp_path / "t", crop)
     (d / "link").symlink_to(tmp_path)  # a symlink pointing out of the directory
+    (d / "crops").mkdir()
+    (d / "crops" / "leaf.png").symlink_to(secret)  # a crop that is a link to a file outside
     with pytest.raises(SimViewError) as e:
         read_observations(d)
     assert "\n" not in str(e.value) and "row 0" in str(e.value)
