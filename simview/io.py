@@ -171,7 +171,7 @@ def write_png(path: str | os.PathLike[str], image: np.ndarray, compress_level: i
 
 
 def resolve_paths(paths: Sequence[str | os.PathLike[str]]) -> list[str]:
-    """``os.path.realpath`` of many paths (``Path.resolve()`` but for symlink loops), each folder once.
+    """``os.path.realpath`` of many paths (``Path.resolve()`` bar symlink loops), folders once.
 
     A table of 26,000 crops in one folder costs one ``lstat`` a crop instead of one per path
     component: each path's folder is resolved once and cached, and only a leaf that is itself a
