@@ -12,6 +12,10 @@ like observation crops) to a temp dir, then, in the same run and interleaved:
 Reports the best images/s of each over ``--repeats`` rounds, pipeline / bare (floor 0.85) and
 onnx / pipeline (the speed-up of ONNX Runtime, same process, interleaved rounds).
 
+With ONNX Runtime it also times the bare ONNX model on the ready batches twice, interleaved:
+one session with the batch axis left free (as exported) against one with it fixed to the batch
+size (what :mod:`simview.models.ort` makes), and checks the outputs are the same.
+
     python bench/embed.py [--encoder effnet-lite0] [--n 256] [--precision fp32|bf16|auto|all]
 """
 
@@ -91,6 +95,35 @@ def pipe_rate(enc, paths, precision, batch_size, workers, onnx: bool = False) ->
             os.environ[ort.ENV] = old
 
 
+def batch_axis_rates(enc, batches: list[torch.Tensor], repeats: int) -> dict[str, object]:
+    """ONNX Runtime on ready batches: free batch axis vs fixed (img/s, best of rounds)."""
+    full = [b for b in batches if len(b) == len(batches[0])]
+    model = ort.export_onnx(enc, tuple(int(v) for v in full[0].shape[1:]))
+    threads = torch.get_num_threads()
+    sessions = {
+        "free": ort.make_session(model, None, threads),
+        "fixed": ort.make_session(model, len(full[0]), threads),
+    }
+    arrays = [b.contiguous().numpy() for b in full]
+    outs = {k: s.run(None, {"x": arrays[0]})[0] for k, s in sessions.items()}  # warm-up
+    rates: dict[str, list[float]] = {k: [] for k in sessions}
+    for _ in range(repeats):
+        for k, sess in sessions.items():
+            t = time.perf_counter()
+            for a in arrays:
+                sess.run(None, {"x": a})
+            rates[k].append(len(arrays) * len(arrays[0]) / (time.perf_counter() - t))
+    free, fixed = max(rates["free"]), max(rates["fixed"])
+    return {
+        "onnx_free_axis_img_s": round(free, 2),
+        "onnx_fixed_batch_img_s": round(fixed, 2),
+        "fixed_over_free": round(fixed / free, 3),
+        "fixed_vs_free_max_abs_diff": float(np.abs(outs["fixed"] - outs["free"]).max()),
+        "free_all": [round(v, 2) for v in rates["free"]],
+        "fixed_all": [round(v, 2) for v in rates["fixed"]],
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--encoder", default="effnet-lite0")
@@ -149,6 +182,8 @@ def main(argv=None) -> int:
                 "onnx_speedup": round(max(fast) / max(pipe), 3) if fast else None,
                 "onnx_all": [round(v, 2) for v in fast],
             }
+            if onnx:
+                r |= batch_axis_rates(enc, batches, args.repeats)
             results.append(r)
             ok = "ok" if r["ratio"] >= args.floor else f"BELOW floor {args.floor}"
             print(
@@ -160,6 +195,13 @@ def main(argv=None) -> int:
                     else ""
                 )
             )
+            if onnx:
+                print(
+                    f"  onnx bare model: free batch axis {r['onnx_free_axis_img_s']:.1f} img/s, "
+                    f"fixed {r['onnx_fixed_batch_img_s']:.1f} img/s "
+                    f"({r['fixed_over_free']:.2f}x; outputs differ by at most "
+                    f"{r['fixed_vs_free_max_abs_diff']:.1e})"
+                )
     info = {
         "cpu_native_bf16": cpu_has_fast_bf16(),
         "load_avg": os.getloadavg(),

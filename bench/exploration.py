@@ -23,8 +23,15 @@ features and fine-tuned checkpoints) and, per home and exploration variant:
    variant's fill points): mAP and the twins' same-category share (goals in an identical set,
    :func:`simview.eval.twins.twin_scores`), object only and with the calibrated context weight.
 
+With ``--verify`` it also answers every pool query with selective verification on context
+crops over the object + context ranking (the README's best row at the level camera:
+``bench/context.py --verify context --verify-matching mnn --verify-views 6 --verify-holdout
+0.3 --verify-with-context``, i.e. :func:`bench.context.verify_on_context`), calibrated on the
+variant's own memory (row ``simview + context, verified``; ~0.2 s a memory row to prepare).
+
 Memories are cached under ``WORK/<home>/<variant>-mem`` (``<variant>-pretrained-mem``), the
-explorations under ``WORK/<home>/<variant>``; results go to ``WORK/results.json``.
+explorations under ``WORK/<home>/<variant>``, the verification under
+``WORK/<home>/<variant>-verify``; results go to ``WORK/results.json``.
 """
 
 from __future__ import annotations
@@ -32,22 +39,26 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from simview.eval.config import demo_config
-from simview.eval.pool import pool_context_crops
-from simview.eval.scoring import rank_pool
-from simview.eval.twins import identical_sets, twin_scores
-from simview.memory.context import calibrate, rank_with_context
-from simview.memory.encoding import build_encoder, embed
-from simview.memory.store import Memory
-from simview.observe.explore import ExploreConfig, explore
-from simview.observe.table import read_observations, read_queries
-from simview.scene.hm3d_io import load_scene
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.context import pool_contexts, verify_on_context  # noqa: E402
+from simview.eval.config import demo_config  # noqa: E402
+from simview.eval.pool import pool_context_crops  # noqa: E402
+from simview.eval.scoring import rank_pool  # noqa: E402
+from simview.eval.twins import identical_sets, twin_scores  # noqa: E402
+from simview.memory.context import calibrate, rank_with_context  # noqa: E402
+from simview.memory.encoding import build_encoder, embed  # noqa: E402
+from simview.memory.store import Memory  # noqa: E402
+from simview.observe.explore import ExploreConfig, explore  # noqa: E402
+from simview.observe.table import read_observations, read_queries  # noqa: E402
+from simview.scene.hm3d_io import load_scene  # noqa: E402
 
 log = logging.getLogger("bench.exploration")
 
@@ -81,7 +92,9 @@ def _cached(path: Path, make):  # type: ignore[no-untyped-def]
     return arr
 
 
-def run_home(base: Path, work: Path, home: str, variants: list[str], pretrained: bool) -> dict:
+def run_home(
+    base: Path, work: Path, home: str, variants: list[str], pretrained: bool, verify: bool
+) -> dict:
     """Every variant of one home: rows, seconds, and the scores."""
     cfg = demo_config()
     hw = base / "work" / home
@@ -128,6 +141,19 @@ def run_home(base: Path, work: Path, home: str, variants: list[str], pretrained:
                 r.ids, pool_ids, cats, twins, cfg.trials, cfg.queries.per_trial, cfg.queries.seed
             )
             res[row] = sc
+        if verify:
+            t0 = time.perf_counter()
+            imgs = pool_contexts(hw / "queries", FACTOR)[0]
+            ids, info = verify_on_context(
+                mem, q_obj, q_ctx, imgs, obs, "context", work / home / f"{v}-verify",
+                matching="mnn", views=6, context_weight=cal.weight, holdout_radius=0.3,
+            )  # fmt: skip
+            res["simview + context, verified"] = twin_scores(
+                ids, pool_ids, cats, twins, cfg.trials, cfg.queries.per_trial, cfg.queries.seed
+            )
+            res["verification"] = {
+                k: info.get(k) for k in ("threshold", "probes", "pool_share_verified", "prepare_s")
+            } | {"seconds": round(time.perf_counter() - t0, 1)}
         if pretrained:
             pmem, _ = _memory(work / home / f"{v}-pretrained-mem", obs, "effnet-lite0", False)
             qp = np.load(hw / "qfeat" / "effnet-lite0.npy")
@@ -148,18 +174,21 @@ def markdown(allres: dict) -> str:
     """One table: per home and variant, rows, mAP and twins' same-class share."""
     lines = [
         "| home | exploration | points / frames / rows | SimView mAP (twins' same-class) "
-        "| + context | pretrained mAP |",
-        "|---|---|---|---|---|---|",
+        "| + context | + context, verified | pretrained mAP |",
+        "|---|---|---|---|---|---|---|",
     ]
     for home, res in allres.items():
         for v, r in res.items():
             s, c, w = r["simview"], r["simview + context"], r["context_weight"]
-            p = r.get("pretrained")
+            p, vf = r.get("pretrained"), r.get("simview + context, verified")
+            verified = (
+                "" if vf is None else f"{vf['all.map']:.3f} ({vf['twins.same_category']:.3f})"
+            )
             lines.append(
                 f"| {home} | {v} | {r['points']} / {r['frames']} / {r['rows']} "
                 f"| {s['all.map']:.3f} ({s['twins.same_category']:.3f}) "
                 f"| {c['all.map']:.3f} ({c['twins.same_category']:.3f}, w = {w:g}) "
-                f"| {'' if p is None else format(p['all.map'], '.3f')} |"
+                f"| {verified} | {'' if p is None else format(p['all.map'], '.3f')} |"
             )
     return "\n".join(lines)
 
@@ -172,6 +201,9 @@ def main() -> None:
     ap.add_argument("--homes", nargs="+", default=["home-0", "home-1", "home-2"])
     ap.add_argument("--variants", nargs="+", default=["base", "p45", "fillp45"])
     ap.add_argument("--pretrained", action="store_true", help="also the pretrained encoder")
+    ap.add_argument(
+        "--verify", action="store_true", help="also selective verification on context crops"
+    )
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     for v in args.variants:
@@ -185,7 +217,7 @@ def main() -> None:
     for home in args.homes:
         allres[home] = {
             **allres.get(home, {}),
-            **run_home(args.base, args.work, home, args.variants, args.pretrained),
+            **run_home(args.base, args.work, home, args.variants, args.pretrained, args.verify),
         }
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(allres, indent=1) + "\n")

@@ -24,9 +24,9 @@ they leave the cores to the renderer when embedding is streamed beside explorati
 
 The module is exported once with a free batch axis, and each batch size gets its own session
 with that axis fixed (``add_free_dimension_override_by_name``): with every shape known, ONNX
-Runtime plans its blocked-layout kernels for the whole graph and EfficientNet-Lite0's frozen
-trunk ran in 10.3 ms a crop instead of 14.5 at batch 32 on one thread (the outputs bit for
-bit the same; 2-core AMD EPYC, 2026-12-18, docs/benchmarks.md "Embedding"). A session costs
+Runtime plans the whole graph when it makes the session, and EfficientNet-Lite0 ran 1.35x
+faster on one thread (58.4 -> 78.6 img/s on ready batches of 64; 1.38x on two), the outputs
+bit for bit the same (``bench/embed.py``, docs/benchmarks.md "Embedding"). A session costs
 well under a second to make; at most :data:`SESSIONS_PER_MODULE` are kept per module (a run
 uses one or two batch sizes: its batch and the last, shorter one).
 """
@@ -81,7 +81,7 @@ def _state_key(module: nn.Module) -> tuple[tuple[int, int], ...]:
     return tuple((id(t), int(t._version)) for t in ts)
 
 
-def _export(module: nn.Module, shape: tuple[int, ...]) -> bytes:
+def export_onnx(module: nn.Module, shape: tuple[int, ...]) -> bytes:
     """The ONNX model of ``module`` for inputs (batch, *shape), the batch axis left free."""
     flags = {m: m.training for m in module.modules()}
     buf = io.BytesIO()
@@ -100,15 +100,16 @@ def _export(module: nn.Module, shape: tuple[int, ...]) -> bytes:
     return buf.getvalue()
 
 
-def _session(model: bytes, batch: int, threads: int) -> Any:
-    """A CPU session of ``model`` with its batch axis fixed to ``batch``."""
+def make_session(model: bytes, batch: int | None, threads: int) -> Any:
+    """A CPU session of ``model`` with its batch axis fixed to ``batch`` (None: left free)."""
     import onnxruntime as ort
 
     so = ort.SessionOptions()
     so.intra_op_num_threads = max(1, threads)
     so.inter_op_num_threads = 1
     so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    so.add_free_dimension_override_by_name("batch", batch)
+    if batch is not None:
+        so.add_free_dimension_override_by_name("batch", batch)
     so.log_severity_level = 3
     return ort.InferenceSession(model, so, providers=["CPUExecutionProvider"])
 
@@ -139,10 +140,10 @@ def session_for(module: nn.Module, x: torch.Tensor) -> Any | None:
     try:
         model = models.get(shape)
         if model is None or model[0] != state:
-            model = (state, _export(module, shape))
+            model = (state, export_onnx(module, shape))
             models.pop(shape, None)
             models[shape] = model
-        sess = _session(model[1], batch, threads)
+        sess = make_session(model[1], batch, threads)
     except Exception as e:  # noqa: BLE001 - any export/session failure: PyTorch instead
         log.warning("%s: ONNX Runtime unavailable for it (%s); using PyTorch", type(module), e)
         _failed.add(module)
@@ -172,4 +173,13 @@ def inference(module: nn.Module) -> Forward:
     return run
 
 
-__all__ = ["ENV", "SESSIONS_PER_MODULE", "Forward", "available", "inference", "session_for"]
+__all__ = [
+    "ENV",
+    "SESSIONS_PER_MODULE",
+    "Forward",
+    "available",
+    "export_onnx",
+    "inference",
+    "make_session",
+    "session_for",
+]

@@ -262,7 +262,8 @@ def tail_features(encoder: Any, info: TrunkInfo) -> tuple[np.ndarray, np.ndarray
             f"{encoder.name}: its layers up to {info.freeze_until} differ from those that made "
             f"{info.path}; re-register it from the crops (simview register --encoder ...)"
         )
-    ids, feats = [], []
+    ids: list[np.ndarray] = []
+    feats: list[np.ndarray] = []
     run = ort.inference(tail)  # ONNX Runtime when installed (simview.models.ort)
     waiting: list[tuple[np.ndarray, np.ndarray]] = []
 
