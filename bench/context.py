@@ -81,11 +81,18 @@ def _cached(path: Path, make):  # type: ignore[no-untyped-def]
 
 
 def explore_with_context(scene_dir: Path, demo_obs: Path, out: Path, factor: float) -> Path:
-    """The demo's exploration again, with context crops; checked against the demo's rows."""
+    """The demo's exploration again, with context crops; checked against the demo's rows.
+
+    The camera pitches and fill points are the demo's own (its exploration's ``summary.json``:
+    a demo run with ``--pitch 0 -45 --fill`` is explored so again).
+    """
     s = demo_config().explore
+    done = json.loads((demo_obs / "summary.json").read_text())["config"]
     cfg = ExploreConfig(
-        spacing=s.spacing, headings=s.headings, width=s.size[0], height=s.size[1], context=factor
-    )
+        spacing=s.spacing, headings=s.headings, width=s.size[0], height=s.size[1], context=factor,
+        pitches=tuple(float(p) for p in done.get("pitches", (0.0,))),
+        fill=bool(done.get("fill", False)),
+    )  # fmt: skip
     if not (out / "observations.parquet").is_file():
         explore(load_scene(scene_dir), out, cfg, scene_dir=scene_dir, overwrite=True)
     a = read_observations(demo_obs).table
