@@ -108,3 +108,15 @@ def test_an_encoder_embeds_the_same_with_and_without_onnx_runtime(monkeypatch, t
     slow = embed_images(enc, crops, batch_size=4, precision="fp32")
     assert np.abs(fast - slow).max() < 1e-4
     assert (np.sum(fast * slow, axis=1) > 0.99999).all()
+
+
+def test_a_session_with_the_batch_fixed_gives_the_free_axis_outputs_and_only_that_batch():
+    net = _net()
+    model = ort.export_onnx(net, (3, 16, 16))
+    free = ort.make_session(model, None, 1)
+    fixed = ort.make_session(model, 4, 1)
+    x = torch.randn(4, 3, 16, 16).numpy()
+    np.testing.assert_array_equal(fixed.run(None, {"x": x})[0], free.run(None, {"x": x})[0])
+    assert free.run(None, {"x": x[:3]})[0].shape == (3, 8)  # the free axis takes any batch
+    with pytest.raises(Exception, match="(?i)dimension|shape"):
+        fixed.run(None, {"x": x[:3]})  # the fixed one only its own
