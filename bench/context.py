@@ -224,6 +224,7 @@ def verify_on_context(
     holdout_radius: float = 0.75,
     centre: bool = False,
     probes_with_context: bool = False,
+    top_n: int = 3,
 ) -> tuple[np.ndarray, dict[str, object]]:
     """Selective verification matching context crops, calibrated on the memory's own views.
 
@@ -241,7 +242,8 @@ def verify_on_context(
     evidence (:attr:`~simview.memory.verification.PrepareConfig.centre_inliers`).
     ``probes_with_context``: the calibration's probes are ranked by the object + context score
     at ``context_weight`` too (:attr:`~simview.memory.verification.PrepareConfig.context_weight`),
-    as the pool is.
+    as the pool is. ``top_n``: the global top candidates verified (those of the top-1's
+    category among them, :attr:`~simview.memory.verification.PrepareConfig.top_n`).
     """
     from simview.memory.retrieve import retrieve
     from simview.memory.verification import (
@@ -255,7 +257,7 @@ def verify_on_context(
         images=kind, matching=matching, size=256, candidates=candidates,
         probes_per_instance=probes_per_instance, max_probes=400, view_mode=view_mode,
         views=views, view_pool=view_pool, holdout_radius=holdout_radius, centre_inliers=centre,
-        context_weight=context_weight if probes_with_context else 0.0,
+        context_weight=context_weight if probes_with_context else 0.0, top_n=top_n,
     )  # fmt: skip
     crank = rank_with_context(mem, q_obj, q_ctx, context_weight, ranked=len(mem.segment_ids))
     full = crank.ids
@@ -273,6 +275,8 @@ def verify_on_context(
         tag += "-centre"
     if probes_with_context and context_weight:
         tag += "-probesctx"
+    if top_n != 3:
+        tag += f"-top{top_n}"
     cache = out / f"verify-{tag}.npz"
     info_path = out / f"verify-{tag}.json"
     have = cache.is_file() and info_path.is_file()
@@ -340,6 +344,7 @@ def verify_on_context(
         "verified_query_ms_median": round(1000 * float(np.median(secs)), 1) if secs else None,
         "verified_query_ms_p90": round(1000 * float(np.percentile(secs, 90)), 1) if secs else None,
         "matching": matching,
+        "top_n": top_n,
         "views": views,
         "view_pool": view_pool,
         "holdout_radius": holdout_radius,
@@ -487,6 +492,7 @@ def run_home(
     verify_holdout: float = 0.75,
     verify_centre: bool = False,
     verify_probes_with_context: bool = False,
+    verify_top: int = 3,
 ) -> dict:
     from simview.train.config import FinetuneConfig
     from simview.train.fit import finetune as run_finetune
@@ -626,7 +632,7 @@ def run_home(
                 views=verify_views[0], view_pool=verify_views[1],
                 context_weight=cal.weight if verify_with_context else 0.0,
                 holdout_radius=verify_holdout, centre=verify_centre,
-                probes_with_context=verify_probes_with_context,
+                probes_with_context=verify_probes_with_context, top_n=verify_top,
                 conditions=None if not verify_photos or vk != "context" else (
                     lambda ver, mem=mem, kind=kind: verify_conditions(
                         ver, mem, hw, pool_ids, cats, twins, w / kind, verify_photos,
@@ -647,6 +653,8 @@ def run_home(
                 row += " (centre inliers)"
             if verify_probes_with_context and verify_with_context:
                 row += " (probes ranked with context)"
+            if verify_top != 3:
+                row += f" (top {verify_top})"
             res[kind][row] = score_ids(
                 ids, pool_ids, cats, twins, cfg.trials, cfg.queries.per_trial, cfg.queries.seed
             ) | {"weight": 0.0, "verification": info}
@@ -789,8 +797,9 @@ def main() -> None:
         "--verify-memories",
         nargs="+",
         default=["simview", "simview-context-ft"],
-        choices=["simview", "simview-context-ft"],
-        help="the memories --verify answers with (the demo's SimView, the context fine-tune)",
+        choices=["pretrained", "simview", "simview-context-ft"],
+        help="the memories --verify answers with (the pretrained encoder's, the demo's SimView, "
+        "the context fine-tune)",
     )
     ap.add_argument(
         "--verify-matching",
@@ -834,6 +843,13 @@ def main() -> None:
         action="store_true",
         help="with --verify-with-context: rank the calibration's probes by object + context too",
     )
+    ap.add_argument(
+        "--verify-top",
+        type=int,
+        default=3,
+        metavar="N",
+        help="global top candidates verified, those of the top-1's category among them (3)",
+    )
     ap.add_argument("--table", action="store_true", help="print the results as markdown")
     ap.add_argument("--quick", type=int, default=None, metavar="POINTS", help="small settings")
     ap.add_argument("--quick-queries", type=int, default=5)
@@ -875,6 +891,7 @@ def main() -> None:
             args.verify_holdout,
             args.verify_centre,
             args.verify_probes_with_context,
+            args.verify_top,
         )
         for kind, rows in prev.items():  # rows of other --verify runs stay
             if isinstance(rows, dict) and isinstance(allres[key].get(kind), dict):

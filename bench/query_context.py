@@ -2,7 +2,7 @@
 
 For each home, starting from a finished ``simview demo`` output (``--base``) and the work
 directory of a ``bench/context.py --verify context --verify-memories simview --verify-matching
-mnn --verify-views 6 --verify-holdout 0.3 --verify-with-context`` run (``--bench``):
+mnn --verify-views 12 --verify-holdout 0.3 --verify-with-context`` run (``--bench``):
 
 1. the demo's SimView memory is saved again with the context features that run embedded, its
    source being that run's exploration with context crops (same obs_ids, same crops);
@@ -40,10 +40,9 @@ from simview.eval.twins import identical_sets  # noqa: E402
 from simview.memory.query import answer_queries  # noqa: E402
 from simview.memory.store import Memory  # noqa: E402
 from simview.memory.verification import (  # noqa: E402
-    PrepareConfig,
+    context_prepare_config,
     load_verifier,
     prepare_verification,
-    query_like_holdout,
     save_verification,
 )
 from simview.observe.table import read_queries  # noqa: E402
@@ -74,17 +73,7 @@ def run_home(base: Path, bench: Path, out: Path, home: str, factor: float) -> di
     mem = context_memory(base, bench, home, factor)
     t0 = time.perf_counter()
     d = mem.save(out / home / "memory")
-    cfg = PrepareConfig(
-        images="context",
-        candidates="same-category",
-        matching="mnn",
-        size=256,
-        view_mode="cosine",
-        views=6,
-        probes_per_instance=6,
-        max_probes=400,
-        holdout_radius=query_like_holdout(mem),
-    )  # fmt: skip (what `simview register --verify-on context` sets)
+    cfg = context_prepare_config(mem, "context", "same-category")  # as `simview register`
     cache = bench / f"f{factor:g}" / home / "simview" / "keypoints"
     prep = prepare_verification(mem, cfg, KeypointMatcher(cfg.keypoint_config(), cache_dir=cache))
     save_verification(d, prep, mem)
@@ -104,8 +93,10 @@ def run_home(base: Path, bench: Path, out: Path, home: str, factor: float) -> di
     weight = json.loads((bench / "results.json").read_text())[f"{home}@{factor:g}"]["simview"][
         "calibration"
     ]["weight"]
-    # the bench/context.py run's file: its calibrated weight and holdout (0.3 m on the demo)
-    tag = f"context-same-category-p6-cosine-mnn-v6-pool0-w{weight:g}-r{cfg.holdout_radius:g}"
+    # the bench/context.py run's file: its views, calibrated weight and holdout (0.3 m on the
+    # demo), named as bench.context.verify_on_context names it
+    tag = f"context-same-category-p6-cosine-mnn-v{cfg.views}-pool0"
+    tag += (f"-w{weight:g}" if weight else "") + f"-r{cfg.holdout_radius:g}"
     ref = np.load(bench / f"f{factor:g}" / home / "simview" / f"verify-{tag}.npz")["ids"]
     scene = load_scene(base / "homes" / home)
     cats = {i: ins.category for i, ins in scene.instances.items()}

@@ -60,15 +60,22 @@ def _add_settings(p: argparse.ArgumentParser) -> None:
         type=float,
         nargs="+",
         default=None,
-        help="camera pitches in degrees at every exploration heading (default 0; e.g. 0 -45 "
-        "adds a frame looking down)",
+        help="camera pitches in degrees at every exploration heading (evaluate: 0, the paper's "
+        "level camera; demo: 0 -45, a second frame looking down)",
     )
     g.add_argument(
         "--fill",
         action="store_const",
         const=True,
         default=None,
-        help="also explore free space the grid leaves uncovered (fill points)",
+        help="also explore free space the grid leaves uncovered (fill points; the demo's default)",
+    )
+    g.add_argument(
+        "--no-fill",
+        dest="fill",
+        action="store_const",
+        const=False,
+        help="no fill points (the grid only, as the paper)",
     )
     g.add_argument(
         "--presets",

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -159,25 +158,15 @@ def _register(args: argparse.Namespace) -> int:
     if args.verify_calibrate:
         from simview.memory.verification import (
             PrepareConfig,
+            context_prepare_config,
             prepare_verification,
-            query_like_holdout,
             save_verification,
         )
 
-        cfg = PrepareConfig(images=args.verify_on, candidates=args.verify_candidates)
-        if args.verify_on != "object":
-            # the settings context verification was measured with (docs/verify.md): mutual
-            # nearest ALIKED descriptors at 256 px, each candidate's 6 views nearest the query
-            # in feature space (diverse views see other surroundings; every row's keypoints are
-            # stored), 6 probes per instance; ~0.2 s a verified query, where LightGlue with 3
-            # views took 1.4 s for about the same gain on the demo's home-0. Probes hold out
-            # only their own exploration point (half the grid spacing): with its neighbours
-            # held out too they were much harder than queries and the calibration switched
-            # verification off on homes 0 and 1 of the demo.
-            cfg = replace(
-                cfg, matching="mnn", size=256, view_mode="cosine", views=6, probes_per_instance=6,
-                max_probes=400, holdout_radius=query_like_holdout(mem),
-            )  # fmt: skip
+        if args.verify_on == "object":
+            cfg = PrepareConfig(candidates=args.verify_candidates)
+        else:  # the settings context verification was measured with (docs/verify.md)
+            cfg = context_prepare_config(mem, args.verify_on, args.verify_candidates)
         prep = prepare_verification(mem, cfg)
         save_verification(path, prep, mem)
         c = prep.calibration

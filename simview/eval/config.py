@@ -21,6 +21,7 @@ from simview.validate import frame_size, in_range, positive
 
 __all__ = [
     "DEMO_BUDGETS",
+    "DEMO_EXPLORE",
     "KEYPOINT_LABEL",
     "SETTINGS_KEYS",
     "VERIFY_ROWS",
@@ -380,28 +381,39 @@ def paper_config(**changes: Any) -> EvalConfig:
 
 
 #: Planned seconds per stage for the demo on a 2-core CPU, summed over its 3 homes (total
-#: 35 min, under the 40-minute limit). Sized from home 0 at the demo's exploration settings:
-#: 178 points, 1424 frames, 2599 crops of 32 instances; effnet-lite0 embeds ~35 crops/s here.
+#: 38.4 min, under the 40-minute limit). Sized from the demo's three Sweet Home 3D homes with
+#: the camera looking level and 45 degrees down and fill points (2026-12-18: explore 123 s,
+#: queries 286 s, register 223 s, fine-tune 550 s, register with SimView 219 s, ARI 78 s).
 DEMO_BUDGETS: tuple[tuple[str, float], ...] = (
     ("generate", 90.0),
     ("explore", 240.0),
     ("queries", 300.0),
     ("split", 10.0),
     ("register", 360.0),
-    ("finetune", 600.0),
+    ("finetune", 720.0),
     ("register-simview", 360.0),
     ("score", 15.0),
-    ("ari", 60.0),
+    ("ari", 120.0),
     ("figures", 90.0),
 )
+
+#: The demo's camera: level (the paper's) and 45 degrees down at every heading, plus fill
+#: points where the grid leaves free space uncovered. A level camera at 1.31 m with a 63 degree
+#: vertical field of view sees a chair's seat only from 1.4 m away or more; looking down too,
+#: the memory sees furniture as people photograph it (docs/benchmarks.md, "How the robot
+#: explores": the demo's mAP 0.833 -> 0.917 with SimView; docs/context.md). ``--pitch 0
+#: --no-fill`` is the paper's camera.
+DEMO_EXPLORE: dict[str, Any] = {"pitches": (0.0, -45.0), "fill": True}
 
 
 def demo_config(**changes: Any) -> EvalConfig:
     """The demo's settings: every registered encoder listed, ``effnet-lite0`` run, preset b.
 
-    ``changes`` as :meth:`EvalConfig.replace`.
+    The camera of :data:`DEMO_EXPLORE` (level and looking down, fill points). ``changes`` as
+    :meth:`EvalConfig.replace`.
     """
-    return EvalConfig(run_encoders=("effnet-lite0",), budgets=DEMO_BUDGETS).replace(**changes)
+    base = EvalConfig(run_encoders=("effnet-lite0",), budgets=DEMO_BUDGETS)
+    return base.replace(explore=DEMO_EXPLORE).replace(**changes)
 
 
 def settings_record(cfg: EvalConfig) -> dict[str, Any]:

@@ -12,6 +12,9 @@ The report is rendered from the results dictionary only, so every number in ``ta
                   "status": "ok" | "missing" | "skipped", "note",
                   "per_home": {home: STAT}, "average": STAT | null,
                   "latency_ms": {"per_home": {home: ms}, "mean": ms} | null,
+                  # homes whose goals include identical objects (eval.twins), absent if none:
+                  "identical_sets": {"goals": {home: n}, "per_home": {home: PARTS},
+                                     "average": PARTS},
                   # verify / keypoints rows only (scored on the verification subset):
                   "subset": {"queries_per_instance", "seed", "n_queries": {home: n}},
                   "baseline": {"method", "per_home": {home: STAT}, "average": STAT},
@@ -29,6 +32,10 @@ The report is rendered from the results dictionary only, so every number in ``ta
     STAT = {"map" | "top1" | "top3" | "top5" | "same_category" | "other_category":
                 {"mean", "std", "values": [one per trial]},
             "n_queries", "n_instances"}
+
+    PARTS = {"twins" | "others" [| "twins_object" | "others_object"]: STAT}
+      (each trial's queries whose goal is in an identical set, and the rest; *_object: the
+      object-only ranking of a method that ranked with context features)
 
     NAV = {"episodes", "success", "spl", "final_distance", "retrieval_top1", "latency_ms"}
 
@@ -270,6 +277,51 @@ def _average_table(
     )
 
 
+def identical_sets_table(results: dict[str, Any]) -> Table | None:
+    """Table II on identical objects: twins' and others' same-category share and mAP.
+
+    One row per method with ``identical_sets`` (and a row of its object-only ranking first when
+    it ranked with context features); the average over the homes whose goals include
+    identical objects. None when no method has them (procedural homes, no scenes).
+    """
+    rows = []
+    goals: dict[str, int] = {}
+    for m in results["methods"]:
+        same = m.get("identical_sets")
+        if m.get("status", "ok") != "ok" or not same:
+            continue
+        goals.update(same.get("goals") or {})
+        avg = same.get("average") or {}
+        kinds = [("_object", " — object only"), ("", " — object + context")]
+        if "twins_object" not in avg:
+            kinds = [("", "")]
+        for suffix, what in kinds:
+            tw, ot = avg.get("twins" + suffix), avg.get("others" + suffix)
+            cells = [
+                fmt_mean_std((tw or {}).get("same_category")),
+                fmt_mean_std((tw or {}).get("map")),
+                fmt_mean_std((ot or {}).get("same_category")),
+                fmt_mean_std((ot or {}).get("map")),
+            ]
+            rows.append((_method_label(m) + what, str(m.get("arch", "")), *cells))
+    if not rows:
+        return None
+    homes = ", ".join(f"{h} {n}" for h, n in goals.items())
+    return Table(
+        key="identical_sets",
+        title="Table II on identical objects — goals with an identical twin in the home, and the "
+        "others (average over the homes that have them)",
+        header=("Method", "Architecture", "twins: same category", "twins: mAP",
+                "others: same category", "others: mAP"),
+        rows=tuple(rows),
+        note="Twins: queries whose goal shares its category and furniture models with another "
+        "instance of the home (a dining chair of a set, one of a pair of nightstands; "
+        f"goal instances in such sets: {homes}). Same category: the top-1 is another instance of "
+        "the goal's category (Table II). Each trial's draw is split by its goals; mAP over each "
+        "part's instances. docs/context.md tells twins apart by their surroundings.",
+    )  # fmt: skip
+
+
 def ari_table(results: dict[str, Any]) -> Table | None:
     """Appendix Table III: ARI of k-means (k = #instances) on train / test views, per home."""
     ari = results.get("ari")
@@ -407,6 +459,9 @@ def tables(results: dict[str, Any]) -> list[Table]:
     tv = verification_table(results)
     if tv is not None:
         out.insert(1, tv)
+    ti = identical_sets_table(results)
+    if ti is not None:
+        out.append(ti)
     t3 = ari_table(results)
     if t3 is not None:
         out.append(t3)

@@ -23,7 +23,13 @@ from simview.eval.config import EvalConfig, differences_from_paper, protocol_lin
 from simview.eval.homes import HomeSource
 from simview.eval.plan import MethodPlan, NavMethodPlan, VerifyRowPlan
 from simview.eval.report import RESULTS_FORMAT
-from simview.eval.scoring import AriScore, HomeScores, MethodScores, VerifyScores
+from simview.eval.scoring import (
+    AriScore,
+    HomeScores,
+    IdenticalSetScores,
+    MethodScores,
+    VerifyScores,
+)
 from simview.nav.navigate import read_run
 from simview.nav.navigate import summary as nav_summary
 
@@ -84,7 +90,36 @@ class MethodResult:
             }
         if sc:
             row["latency_ms"] = _latency({h: s.latency_s for h, s in sc.items()}, homes)
+        same = _identical_sets({h: sc[h].identical for h in homes if h in sc})
+        if p.status == "ok" and same is not None:
+            row["identical_sets"] = same
         return row
+
+
+#: The parts of ``identical_sets`` in a method row (:class:`IdenticalSetScores` fields).
+_SET_PARTS = ("twins", "others", "twins_object", "others_object")
+
+
+def _identical_sets(per_home: Mapping[str, IdenticalSetScores | None]) -> dict[str, Any] | None:
+    """A method's Table II on identical sets: per home with any, and their average per part.
+
+    ``{"goals": {home: n}, "per_home": {home: {part: STAT}}, "average": {part: STAT}}``; a
+    part is present where it has scores (``*_object`` only for a ranking with context), its
+    average over the homes that have it. None when no home has a goal in an identical set.
+    """
+    have = {h: s for h, s in per_home.items() if s is not None}
+    if not have:
+        return None
+    out: dict[str, Any] = {"goals": {h: s.goals for h, s in have.items()}, "per_home": {}}
+    for h, s in have.items():
+        out["per_home"][h] = {k: trial_stat(getattr(s, k)) for k in _SET_PARTS if getattr(s, k)}
+    avg: dict[str, Any] = {}
+    for k in _SET_PARTS:
+        parts = {h: getattr(s, k) for h, s in have.items() if getattr(s, k)}
+        if parts:
+            avg[k] = average_stat(parts)
+    out["average"] = avg
+    return out
 
 
 @dataclass(frozen=True)

@@ -53,18 +53,22 @@ from simview.eval.scoring import (
     KeypointWork,
     MethodScores,
     ModelRun,
+    PoolRanking,
     VerifyScores,
     ari_score,
     categories,
+    identical_set_scores,
     rank_pool,
     score_subset,
     score_trials,
     short_of_queries,
 )
 from simview.eval.stages import Progress, StageCache, Timings
+from simview.eval.twins import identical_sets
 from simview.eval.verification import ChargedMatcher, SubsetRanking, keypoint_subset, verify_subset
 from simview.io import atomic_write
 from simview.memory.store import Memory
+from simview.scene.hm3d_io import load_scene
 
 __all__ = ["EvalOutcome", "HomeJob", "HomeRunner", "evaluate", "run_homes"]
 
@@ -241,7 +245,12 @@ def _evaluate_home(
         halves = stages.observation_halves(obs_dir, cfg.ari.split_seed)
         split_dir = stages.split(home, cache, cfg.ari.split_seed, obs_dir)
     draws = trial_draws(pool, cfg)
-    models, methods, cats = _retrieval(home, cache, cfg, run_plans, obs_dir, split_dir, pool, draws)
+    t0 = time.perf_counter()
+    twins = _identical_sets(home)
+    cache.timings.add(home.name, "score", time.perf_counter() - t0, False)
+    models, methods, cats = _retrieval(
+        home, cache, cfg, run_plans, obs_dir, split_dir, pool, draws, twins
+    )
     ari: dict[str, AriScore] = {}
     if cfg.ari.needed:
         ari = _ari(home, cache, cfg, run_plans, models, obs_dir, split_dir, halves)
@@ -273,6 +282,13 @@ def _evaluate_home(
     return scores, figures
 
 
+def _identical_sets(home: HomeSource) -> dict[int, int]:
+    """The home's identical sets (instance id → set), {} without a scene to find them in."""
+    if home.scene_dir is None:
+        return {}
+    return identical_sets(load_scene(home.scene_dir))
+
+
 def _registered(
     home: HomeSource,
     cache: StageCache,
@@ -297,8 +313,13 @@ def _retrieval(
     split_dir: Path,
     pool: QueryPool,
     draws: Sequence[np.ndarray],
+    twins: Mapping[int, int],
 ) -> tuple[dict[str, list[ModelRun]], dict[str, MethodScores], dict[int, str]]:
     """Memories, rankings and trial scores of every method on one home (pretrained first).
+
+    ``twins``: the home's identical sets; each method is also scored on the queries whose goal
+    is in one and on the others (Table II on identical sets; with context features, the
+    object-only ranking too).
 
     Returns:
         (method key → its models, run 0 first; method key → its scores; instance categories).
@@ -317,7 +338,12 @@ def _retrieval(
         t_rank = time.perf_counter() - t0
         latency = stages.embed_seconds(home, cache, p.key, p.spec, pool) + t_rank / n
         cats = cats or categories(mem, pool)
-        methods[p.key] = MethodScores(score_trials(pool, draws, [rk], cats), latency)
+        obj = [rank_pool(mem, q, cfg.ranked)] if _with_context(mem, qc) else None
+        methods[p.key] = MethodScores(
+            score_trials(pool, draws, [rk], cats),
+            latency,
+            identical_set_scores(pool, draws, [rk], cats, twins, obj),
+        )
         t_score += time.perf_counter() - t0
         models[p.key] = [ModelRun(mem, rk, p.key)]
     preset = cfg.finetune.preset
@@ -328,6 +354,7 @@ def _retrieval(
         reuse = cfg.ari.reuse_main and preset in cfg.ari.presets and cfg.ari.needed
         train_dir = split_dir if reuse else obs_dir
         runs: list[ModelRun] = []
+        objects: list[PoolRanking] = []
         latency = 0.0
         for k in range(cfg.n_finetune_runs):
             seed = cfg.finetune.seed + k
@@ -340,15 +367,24 @@ def _retrieval(
             if k == 0:
                 latency = stages.embed_seconds(home, cache, name, spec, pool) + t_rank / n
             cats = cats or categories(mem, pool)
+            if _with_context(mem, qc):
+                objects.append(rank_pool(mem, q, cfg.ranked))
             t_score += time.perf_counter() - t0
             runs.append(ModelRun(mem, rk, name))
         t0 = time.perf_counter()
-        trials = score_trials(pool, draws, [r.ranking for r in runs], cats)
-        methods[p.key] = MethodScores(trials, latency)
+        rks = [r.ranking for r in runs]
+        trials = score_trials(pool, draws, rks, cats)
+        same = identical_set_scores(pool, draws, rks, cats, twins, objects or None)
+        methods[p.key] = MethodScores(trials, latency, same)
         t_score += time.perf_counter() - t0
         models[p.key] = runs
     cache.timings.add(home.name, "score", t_score, False)
     return models, methods, cats
+
+
+def _with_context(memory: Memory, qctx: np.ndarray | None) -> bool:
+    """Whether :func:`rank_pool` ranked with context features (then object only differs)."""
+    return qctx is not None and memory.context is not None
 
 
 def _ari(

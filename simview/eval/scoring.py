@@ -28,6 +28,7 @@ log = logging.getLogger(__name__)
 __all__ = [
     "AriScore",
     "HomeScores",
+    "IdenticalSetScores",
     "KeypointWork",
     "MethodScores",
     "ModelRun",
@@ -35,6 +36,7 @@ __all__ = [
     "VerifyScores",
     "ari_score",
     "categories",
+    "identical_set_scores",
     "rank_pool",
     "score_subset",
     "score_trials",
@@ -112,16 +114,78 @@ def short_of_queries(pool: QueryPool, k: int) -> dict[int, int]:
 
 
 @dataclass(frozen=True)
+class IdenticalSetScores:
+    """Table II on a home's identical objects: each trial's draw split by its goals.
+
+    Attributes:
+        goals: goal instances of the pool that are in an identical set.
+        twins: scores of each trial's queries whose goal is in an identical set
+            (:func:`simview.eval.twins.identical_sets`).
+        others: scores of each trial's other queries (empty when every goal is a twin).
+        twins_object, others_object: the same for the object-only ranking when the method's
+            ranking also used context features (empty otherwise: its ranking is object only).
+    """
+
+    goals: int
+    twins: tuple[RetrievalScores, ...]
+    others: tuple[RetrievalScores, ...]
+    twins_object: tuple[RetrievalScores, ...] = ()
+    others_object: tuple[RetrievalScores, ...] = ()
+
+
+@dataclass(frozen=True)
 class MethodScores:
     """One method on one home.
 
     Attributes:
         trials: scores of each trial's draw.
         latency_s: seconds per query (embedding the pool + retrieving it, per query).
+        identical: its scores on the home's identical sets (None: the home has none among
+            its goals, or no scene to find them in).
     """
 
     trials: tuple[RetrievalScores, ...]
     latency_s: float
+    identical: IdenticalSetScores | None = None
+
+
+def identical_set_scores(
+    pool: QueryPool,
+    draws: Sequence[np.ndarray],
+    rankings: Sequence[PoolRanking],
+    cats: Mapping[int, str],
+    twins: Mapping[int, int],
+    object_rankings: Sequence[PoolRanking] | None = None,
+) -> IdenticalSetScores | None:
+    """Each trial's draw scored on the queries whose goal is in an identical set, and the rest.
+
+    Trial t uses ``rankings[t mod len(rankings)]`` as :func:`score_trials` does;
+    ``object_rankings`` (the object-only rankings of a method that ranked with context) are
+    scored the same way. None when no goal of the pool is in an identical set.
+    """
+    in_set = np.isin(pool.instance_id, np.asarray(sorted(twins), np.int64))
+    if not in_set.any():
+        return None
+
+    def part(rks: Sequence[PoolRanking], want: bool) -> tuple[RetrievalScores, ...]:
+        out = []
+        for t, d in enumerate(draws):
+            sel = d[in_set[d] == want]
+            if not len(sel):
+                return ()
+            out.append(
+                score_rankings(pool.instance_id[sel], rks[t % len(rks)].ids[sel], dict(cats))
+            )
+        return tuple(out)
+
+    obj = object_rankings or ()
+    return IdenticalSetScores(
+        goals=len(np.unique(pool.instance_id[in_set])),
+        twins=part(rankings, True),
+        others=part(rankings, False),
+        twins_object=part(obj, True) if obj else (),
+        others_object=part(obj, False) if obj else (),
+    )
 
 
 def score_trials(

@@ -38,7 +38,7 @@ from simview.memory.viewpoints import (  # re-exported: their home before viewpo
     RowGeometry,
     _holdout,
     exploration_spacing,  # noqa: F401
-    query_like_holdout,  # noqa: F401
+    query_like_holdout,
     row_geometry,
 )
 from simview.observe.context import DEFAULT_FACTOR
@@ -161,6 +161,34 @@ class PrepareConfig:
         return KeypointConfig(
             size=self.size, max_keypoints=self.max_keypoints, matching=self.matching
         )
+
+
+#: Views per candidate matched when context crops are verified (the cosine-nearest among all
+#: of its rows). On the look-down demo's home-1 (SimView, object + context ranking) 3 / 6 / 12 /
+#: 24 views gave a twins' same-class share of 0.191 (the calibration verifies nothing) / 0.109 /
+#: 0.094 / 0.099 against 0.191 without verification; 12 was also the best of 6 / 12 on homes 0
+#: and 2 (docs/verify.md, docs/benchmarks.md).
+CONTEXT_VIEWS = 12
+
+
+def context_prepare_config(
+    memory: Memory, images: str = "context", candidates: str = "all"
+) -> PrepareConfig:
+    """The settings context verification was measured with (``register --verify-on context``).
+
+    Mutual nearest ALIKED descriptors at 256 px; each candidate's :data:`CONTEXT_VIEWS` views
+    nearest the query in feature space, among all its rows (diverse views see other
+    surroundings; every row's keypoints are stored with the memory); 6 probes per instance (at
+    most 400) that hold out only their own exploration point (:func:`query_like_holdout`: with
+    the grid neighbours held out too, probes were much harder than queries and the calibration
+    switched verification off on homes 0 and 1 of the demo). About 0.15 s a verified query
+    on two cores, where LightGlue with 3 views took 1.4 s for about the same gain (docs/verify.md).
+    """
+    return PrepareConfig(
+        images=images, candidates=candidates, matching="mnn", size=256, view_mode="cosine",
+        views=CONTEXT_VIEWS, probes_per_instance=6, max_probes=400,
+        holdout_radius=query_like_holdout(memory),
+    )  # fmt: skip
 
 
 def verification_images(

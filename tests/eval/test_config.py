@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import re
 
@@ -23,11 +24,12 @@ DEMO = json.loads(
     '"ari_pretrained": true, "ari_split_seed": 0, "ari_reuse_main": true, "ari_n_init": 10, '
     '"figure_queries": 4, "ranked": 5, "paper": false, "budgets": [["generate", 90.0], '
     '["explore", 240.0], ["queries", 300.0], ["split", 10.0], ["register", 360.0], '
-    '["finetune", 600.0], ["register-simview", 360.0], ["score", 15.0], ["ari", 60.0], '
+    '["finetune", 720.0], ["register-simview", 360.0], ["score", 15.0], ["ari", 120.0], '
     '["figures", 90.0]], "verify": false, "verify_rows": ["simview", "pretrained", '
     '"keypoints"], "verify_queries_per_instance": 2, "verify_top": 5, "verify_views": 3, '
     '"verify_features": "aliked", "navigate": false, "nav_per_instance": 3, "nav_seed": 0, '
-    '"nav_figures": 1, "explore_pitches": [0.0], "explore_fill": false, "n_finetune_runs": 1}'
+    '"nav_figures": 1, "explore_pitches": [0.0, -45.0], "explore_fill": true, '
+    '"n_finetune_runs": 1}'
 )
 PAPER = {
     **DEMO,
@@ -38,6 +40,8 @@ PAPER = {
     "explore_headings": 12,
     "explore_size": [640, 480],
     "epochs": 100,
+    "explore_pitches": [0.0],
+    "explore_fill": False,
     "max_per_instance": None,
     "cached": False,
     "bank_size": 8,
@@ -59,7 +63,13 @@ def test_presets_record_the_same_settings_as_before():
     assert _as_json(settings_record(paper_config())) == PAPER
     # one name for the exploration spacing: the demo keeps 0.6, the paper 0.30
     assert demo_config().explore.spacing == 0.6 and paper_config().explore.spacing == 0.30
-    assert EvalConfig().explore == demo_config().explore
+    # the demo's camera also looks down and visits fill points; evaluate's default is level
+    level = EvalConfig().explore
+    assert level.pitches == (0.0,) and not level.fill
+    assert demo_config().explore == dataclasses.replace(level, pitches=(0.0, -45.0), fill=True)
+    # a change of another exploration setting keeps the demo's camera; --pitch 0 --no-fill undo it
+    assert demo_config(explore={"spacing": 1.2}).explore.pitches == (0.0, -45.0)
+    assert demo_config(explore={"pitches": (0,), "fill": False}).explore == level
 
 
 def test_replace_changes_one_field_of_a_stage_and_keeps_the_rest():
@@ -102,6 +112,8 @@ def test_paper_settings_and_differences():
     assert any(d.startswith("exploration grid spacing (m): 0.6 here, 0.3 in") for d in diffs)
     assert any(d.startswith("exploration frame size (px): 320x240 here, 640x480") for d in diffs)
     assert any(d.startswith("cached frozen-part bank") and "auto" in d for d in diffs)
+    assert any(d.startswith("camera pitches at each heading") for d in diffs)
+    assert any(d.startswith("fill points where the grid") for d in diffs)
     assert paper_config().n_finetune_runs == 10 and demo_config().n_finetune_runs == 1
     assert re.search(r"K = 10", " ".join(protocol_lines(demo_config())))
     on = demo_config(verify={"enabled": True}, nav={"enabled": True})
@@ -128,6 +140,10 @@ def test_cli_exploration_pitch_and_fill_map_onto_the_config():
         assert any(d.startswith("camera pitches at each heading") for d in diffs)
         plain = EvalConfig().replace(**_overrides(build_parser().parse_args(cmd)))
         assert plain.explore.pitches == (0.0,) and not plain.explore.fill
+        level = build_parser().parse_args([*cmd, "--pitch", "0", "--no-fill"])
+        cfg = demo_config(**_overrides(level))
+        assert cfg.explore.pitches == (0.0,) and cfg.explore.fill is False
+        assert not any(d.startswith("camera pitches") for d in differences_from_paper(cfg))
     for bad in ((), (0.0, 90.0)):
         with pytest.raises(SimViewError, match="--pitch"):
             EvalConfig().replace(explore={"pitches": bad})

@@ -73,3 +73,60 @@ def test_results_document_has_the_format_keys_and_the_scores(tmp_path):
     # no ARI rows: ari is None
     no_ari = [_home(0, {}), _home(1, {})]
     assert build_results(cfg, sources, [ok], [], [], no_ari, {}, {}).to_json()["ari"] is None
+
+
+def test_identical_sets_go_into_results_and_the_report(tmp_path):
+    from simview.eval.report import fmt_mean_std, markdown_tables
+    from simview.eval.scoring import IdenticalSetScores
+
+    ok = MethodPlan("m", "model (pretrained)", "Arch", "model", "pretrained", "ok")
+    ctx = MethodPlan("c", "SimView (model, preset b)", "Arch", "sv", "simview", "ok")
+
+    def home(k, with_sets):
+        trials = (_scores(2 * k), _scores(2 * k + 1))
+        same = IdenticalSetScores(2, (_scores(7), _scores(8)), (_scores(9), _scores(10)))
+        with_ctx = IdenticalSetScores(
+            2, (_scores(1), _scores(2)), (_scores(3), _scores(4)),
+            (_scores(5), _scores(6)), (_scores(7), _scores(8)),
+        )  # fmt: skip
+        return HomeScores(
+            home=HOMES[k],
+            short={},
+            methods={
+                "m": MethodScores(trials, 0.01, same if with_sets else None),
+                "c": MethodScores(trials, 0.01, with_ctx if with_sets else None),
+            },
+            ari={},
+        )
+
+    sources = [HomeSource(h, Path(f"/homes/{h}"), None, None, None) for h in HOMES]
+    cfg = EvalConfig(trials=2)
+    # h1 has no identical set among its goals: the average is h0's alone
+    doc = build_results(cfg, sources, [ok, ctx], [], [], [home(0, True), home(1, False)],
+                        {}, {}).to_json()  # fmt: skip
+    m, c = doc["methods"]
+    assert m["identical_sets"]["goals"] == {"h0": 2}
+    assert list(m["identical_sets"]["per_home"]["h0"]) == ["twins", "others"]
+    assert m["identical_sets"]["per_home"]["h0"]["twins"] == trial_stat([_scores(7), _scores(8)])
+    assert m["identical_sets"]["average"]["twins"] == average_stat({"h0": [_scores(7), _scores(8)]})
+    assert list(c["identical_sets"]["average"]) == [
+        "twins", "others", "twins_object", "others_object",
+    ]  # fmt: skip
+    md = markdown_tables(doc)
+    assert "h0 2" in md
+    table = next(t for t in md.split("### ") if t.startswith("Table II on identical objects"))
+    row = next(line for line in table.splitlines() if line.startswith("| model (pretrained) |"))
+    cells = [x.strip() for x in row.strip("|").split("|")]
+    assert cells[2] == fmt_mean_std(m["identical_sets"]["average"]["twins"]["same_category"])
+    assert cells[5] == fmt_mean_std(m["identical_sets"]["average"]["others"]["map"])
+    # a ranking with context: its object-only row first, then object + context
+    labels = [line.split("|")[1].strip() for line in table.splitlines() if "SimView (" in line]
+    assert labels == [
+        "SimView (model, preset b) — object only",
+        "SimView (model, preset b) — object + context",
+    ]
+    # no home with a set: no key, no table
+    plain = build_results(cfg, sources, [ok], [], [], [home(0, False), home(1, False)],
+                          {}, {}).to_json()  # fmt: skip
+    assert "identical_sets" not in plain["methods"][0]
+    assert "Table II on identical objects" not in markdown_tables(plain)

@@ -11,6 +11,7 @@ from simview.eval.scoring import (
     PoolRanking,
     ari_score,
     categories,
+    identical_set_scores,
     rank_pool,
     score_subset,
     score_trials,
@@ -66,6 +67,29 @@ def test_trial_t_uses_run_t_mod_runs():
     got = score_trials(pool, draws, [right, wrong], CATS)
     assert [s.map for s in got] == [1.0, 0.0, 1.0, 0.0]
     assert got[0] == score_rankings(pool.instance_id, right.ids, CATS)
+
+
+def test_identical_set_scores_split_each_draw_by_its_goals():
+    # goals 1 and 2 are twins (one set), 3 is not; the ranking gets every twin wrong
+    pool = _pool([1, 1, 2, 2, 3, 3])
+    ids = np.array([[2, 1], [2, 1], [1, 2], [1, 2], [3, 1], [3, 1]])
+    rk = PoolRanking(ids, np.full(ids.shape, "", object))
+    right = PoolRanking(pool.instance_id[:, None].copy(), np.full((6, 1), "", object))
+    draws = [np.array([0, 2, 4]), np.array([1, 3, 5])]
+    got = identical_set_scores(pool, draws, [rk], CATS, {1: 0, 2: 0})
+    assert got is not None and got.goals == 2 and len(got.twins) == len(got.others) == 2
+    assert got.twins[0] == score_rankings(np.array([1, 2]), ids[[0, 2]], CATS)
+    assert [t.errors.same_category for t in got.twins] == [1.0, 1.0]
+    assert [t.map for t in got.others] == [1.0, 1.0] and got.others[0].n_queries == 1
+    assert got.twins_object == got.others_object == ()  # no object-only ranking given
+    # trial t uses run t mod runs, the object-only rankings too
+    both = identical_set_scores(pool, draws, [right, rk], CATS, {1: 0, 2: 0}, [rk])
+    assert both is not None and [t.map for t in both.twins] == [1.0, 0.0]
+    assert [t.map for t in both.twins_object] == [0.0, 0.0] and len(both.others_object) == 2
+    # no goal in a set: nothing to score; every goal in one: no others
+    assert identical_set_scores(pool, draws, [rk], CATS, {4: 0, 9: 0}) is None
+    every = identical_set_scores(pool, draws, [rk], CATS, {1: 0, 2: 0, 3: 1})
+    assert every is not None and every.others == () and len(every.twins) == 2
 
 
 def test_categories_and_short_of_queries():

@@ -386,6 +386,8 @@ def test_register_verify_on_context_then_query_a_whole_photo(
     assert "matching context" in capsys.readouterr().out
     got = read_verification(d)
     assert got is not None and got[0]["images"] == "context"
+    # each candidate's 12 views nearest the query, as measured (docs/verify.md)
+    assert got[0]["views"] == 12 and got[0]["view_mode"] == "cosine"
     # probes held out only their own exploration point
     assert got[0]["holdout_radius"] == pytest.approx(query_like_holdout(Memory.load(d)))
     frame = str(obs / read_observations(obs, columns=("context",)).values("context")[0])
