@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from simview.eval.twins import identical_sets, instance_models
 from simview.scene.builder import MeshBuilder
@@ -75,3 +76,67 @@ def test_rank_pool_with_context_uses_both() -> None:
     assert plain.ids[:, 0].tolist() == [3, 3]  # a tie: the smaller id
     assert both.ids[:, 0].tolist() == [3, 6]
     assert both.crops[1, 0] == mem.crop[3]
+
+
+def _twin_room():
+    """A walled room with two chairs of one library model (a set), a couch, a plant, a tv."""
+    b = MeshBuilder("twinroom")
+    grey = b.add_material(Material(np.array([180, 180, 170], np.uint8)))
+    wood = b.add_material(Material(np.array([150, 90, 40], np.uint8), name="sh3d:chair4|wood"))
+    blue = b.add_material(Material(np.array([40, 60, 200], np.uint8), name="sh3d:sofa2|cloth"))
+    green = b.add_material(Material(np.array([40, 160, 60], np.uint8)))
+    red = b.add_material(Material(np.array([200, 40, 40], np.uint8)))
+    floor, wall = b.add_instance("floor", 0), b.add_instance("wall", 0)
+    b.add_box((0, -0.05, 0), (6.2, 0.1, 4.2), floor, grey)
+    for c, s in (
+        ((0, 1.25, -2.05), (6.2, 2.5, 0.1)),
+        ((0, 1.25, 2.05), (6.2, 2.5, 0.1)),
+        ((3.05, 1.25, 0), (0.1, 2.5, 4.2)),
+        ((-3.05, 1.25, 0), (0.1, 2.5, 4.2)),
+    ):
+        b.add_box(c, s, wall, grey)
+    b.add_box((1.5, 0.45, -1.0), (0.5, 0.9, 0.5), b.add_instance("chair", 0), wood)
+    b.add_box((-1.5, 0.45, -1.0), (0.5, 0.9, 0.5), b.add_instance("chair", 0), wood)
+    b.add_box((-1.8, 0.4, 1.2), (1.8, 0.8, 0.8), b.add_instance("couch", 0), blue)
+    b.add_cylinder((2.2, 0.5, 1.3), 0.25, 1.0, b.add_instance("plant", 0), green)
+    b.add_box((-0.5, 1.3, -1.95), (1.0, 0.6, 0.08), b.add_instance("tv", 0), red)
+    return b.build()
+
+
+@pytest.mark.slow
+def test_an_evaluation_with_context_scores_the_twins_object_only_and_with_context(tmp_path):
+    from simview.eval.config import EvalConfig
+    from simview.eval.report import fmt_mean_std
+    from simview.eval.run import evaluate
+    from simview.scene.hm3d_io import write_scene
+
+    scene = _twin_room()
+    twins = identical_sets(scene)
+    assert len(twins) == 2  # the two chairs (the couch has no twin)
+    scene_dir = write_scene(scene, tmp_path / "homes" / "twinroom")
+    cfg = EvalConfig().replace(
+        encoders=("effnet-lite0",),
+        trials=2,
+        queries={"per_trial": 2, "pool": 3},
+        explore={"spacing": 1.2, "headings": 4, "size": (160, 120), "context": 2.0},
+        finetune={"preset": None},
+        ari={"presets": (), "pretrained": False},
+        figure_queries=1,
+    )
+    res = evaluate([scene_dir], tmp_path / "out", cfg).results
+    m = res["methods"][0]
+    same = m["identical_sets"]
+    assert same["goals"] == {"twinroom": 2}
+    # the memory holds context features: object only and object + context are both scored
+    assert list(same["average"]) == ["twins", "others", "twins_object", "others_object"]
+    tw = same["per_home"]["twinroom"]["twins"]
+    assert tw["n_queries"] == 4 and len(tw["map"]["values"]) == 2  # 2 twins x K = 2, 2 trials
+    md = (tmp_path / "out" / "tables.md").read_text()
+    table = next(t for t in md.split("### ") if t.startswith("Table II on identical objects"))
+    rows = [line for line in table.splitlines() if line.startswith("| effnet-lite0")]
+    assert [r.split("|")[1].strip() for r in rows] == [
+        "effnet-lite0 (pretrained) — object only",
+        "effnet-lite0 (pretrained) — object + context",
+    ]
+    cells = [c.strip() for c in rows[1].strip("|").split("|")]
+    assert cells[2] == fmt_mean_std(same["average"]["twins"]["same_category"])
