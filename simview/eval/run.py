@@ -401,21 +401,26 @@ def _ari(
     pre_backbones = {p.spec for p in run_plans if p.kind == "pretrained"}
     backbones = [p.spec for p in run_plans if p.kind == "simview"] or sorted(pre_backbones)
     out: dict[str, AriScore] = {}
-    t_ari = 0.0
+    mem_root = cache.home_dir(home) / "memory"
 
-    def measure(label: str, memory: Memory) -> None:
-        nonlocal t_ari
-        t0 = time.perf_counter()
-        out[label] = ari_score(memory, halves, cfg.ari, label, home.name)
-        t_ari += time.perf_counter() - t0
+    def measure(label: str, memory: Memory, mem_dir: Path) -> None:
+        def compute() -> tuple[float, float]:
+            got = ari_score(memory, halves, cfg.ari, label, home.name)
+            return got.train, got.test
+
+        out[label] = AriScore(
+            *stages.ari_row(home, cache, cfg.ari, label, mem_dir, obs_dir, compute)
+        )
 
     for b in backbones:
         if cfg.ari.pretrained and b in pre_backbones and safe_name(b) in models:
-            measure(f"{b} (pretrained)", models[safe_name(b)][0].memory)
+            run = models[safe_name(b)][0]
+            measure(f"{b} (pretrained)", run.memory, mem_root / run.mem_key)
         for preset in cfg.ari.presets:
             main_key = f"simview-{safe_name(b)}-{preset}"
             if cfg.ari.reuse_main and preset == cfg.finetune.preset and main_key in models:
-                measure(f"{b}, preset {preset}", models[main_key][0].memory)
+                run = models[main_key][0]
+                measure(f"{b}, preset {preset}", run.memory, mem_root / run.mem_key)
                 continue
             if weights_file(b)[0] is None:
                 continue
@@ -425,8 +430,7 @@ def _ari(
             name = f"ari-{safe_name(b)}-{preset}"
             spec = checkpoint_spec(ckpt)
             mem_dir = stages.register(home, cache, name, spec, obs_dir, None, "register-simview")
-            measure(f"{b}, preset {preset}", Memory.load(mem_dir))
-    cache.timings.add(home.name, "ari", t_ari, False)
+            measure(f"{b}, preset {preset}", Memory.load(mem_dir), mem_dir)
     return out
 
 

@@ -38,6 +38,7 @@ from simview.errors import SimViewError
 from simview.eval.ari import split_views
 from simview.eval.cache import file_fingerprint, is_fresh, safe_name, stage_key, write_stamp
 from simview.eval.config import (
+    AriSettings,
     ExploreSettings,
     FinetuneSettings,
     NavSettings,
@@ -285,6 +286,42 @@ def observation_halves(obs_dir: Path, seed: int) -> dict[str, np.ndarray]:
     s = split_views(np.asarray(tab.column("instance_id").to_numpy()), seed)
     obs_ids = np.asarray(tab.column("obs_id").to_numpy(), np.int64)
     return {"train": obs_ids[s.train], "test": obs_ids[s.test]}
+
+
+def ari_row(
+    home: HomeSource,
+    cache: StageCache,
+    cfg: AriSettings,
+    label: str,
+    mem_dir: Path,
+    obs_dir: Path,
+    compute: Callable[[], tuple[float, float]],
+) -> tuple[float, float]:
+    """Run (or reuse) one row of the ARI table on one home: its (train, test) ARI.
+
+    ``work/<home>/ari/<label>.json``; reused while the memory's vectors, the observations the
+    halves are drawn from and the k-means settings are unchanged. NaN (k-means impossible) is
+    stored as null.
+    """
+    out = cache.home_dir(home) / "ari" / f"{safe_name(label)}.json"
+
+    def run() -> None:
+        train, test = compute()
+        doc = {"label": label, **{k: v if np.isfinite(v) else None for k, v in
+                                  (("train", train), ("test", test))}}  # fmt: skip
+        out.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(out, json.dumps(doc) + "\n")
+
+    key = {
+        "memory": _dir_fp(mem_dir, ["header.json", "vectors.npy"]),
+        "obs": _dir_fp(obs_dir, ["observations.parquet"]),
+        "split_seed": cfg.split_seed,
+        "n_init": cfg.n_init,
+    }
+    cache.run(home, "ari", key, out.with_name(out.stem + ".stamp.json"), [out], run)
+    got = json.loads(out.read_text())
+    train, test = (float("nan") if got[k] is None else float(got[k]) for k in ("train", "test"))
+    return train, test
 
 
 def split(home: HomeSource, cache: StageCache, seed: int, obs_dir: Path) -> Path:

@@ -1,4 +1,5 @@
 import json
+import os
 
 import numpy as np
 import pytest
@@ -59,8 +60,18 @@ def test_tiny_end_to_end_report_matches_results(tmp_path, monkeypatch, tiny_scen
     # a re-run reuses every stage and gives the same numbers
     again = evaluate([scene_dir], out, EvalConfig().replace(**TINY), overwrite=True).results
     t = json.loads((out / "timings.json").read_text())
-    assert all(s["cached"] for s in t["stages"] if s["stage"] not in ("score", "ari", "figures"))
+    assert all(s["cached"] for s in t["stages"] if s["stage"] not in ("score", "figures"))
+    assert sum(s["stage"] == "ari" for s in t["stages"]) == 2  # both rows, reused
     assert [m["average"] for m in again["methods"]] == [m["average"] for m in res["methods"]]
+    assert again["ari"] == res["ari"]
+    # a row whose memory changed is measured again, the other reused
+    pre = next(out.glob("work/tinyhome/ari/*pretrained*.stamp.json"))
+    vec = out / "work" / "tinyhome" / "memory" / "effnet-lite0" / "vectors.npy"
+    os.utime(vec, ns=(vec.stat().st_atime_ns, vec.stat().st_mtime_ns + 1_000_000))
+    third = evaluate([scene_dir], out, EvalConfig().replace(**TINY), overwrite=True).results
+    t = json.loads((out / "timings.json").read_text())
+    assert sorted(s["cached"] for s in t["stages"] if s["stage"] == "ari") == [False, True]
+    assert third["ari"] == res["ari"] and pre.is_file()
     # the work dir is accepted as a home too
     homes = resolve_homes([out / "work" / "tinyhome"])
     assert homes[0].query_dir == out / "work" / "tinyhome" / "queries"

@@ -69,3 +69,38 @@ def test_split_writes_the_train_half_of_each_instance(tmp_path):
     assert [tab["instance_id"].count(i) for i in (1, 2, 3)] == [3, 2, 1]
     split(HOME, cache, 0, obs)
     assert cache.timings.rows[-1]["cached"]
+
+
+def test_ari_row_is_reused_until_its_memory_changes_and_keeps_nan(tmp_path):
+    import math
+    import os
+
+    from simview.eval.config import AriSettings
+    from simview.eval.stages import ari_row
+
+    cache = StageCache(tmp_path / "work", Timings())
+    mem, obs = tmp_path / "mem", tmp_path / "obs"
+    mem.mkdir()
+    obs.mkdir()
+    for f in (mem / "header.json", mem / "vectors.npy", obs / "observations.parquet"):
+        f.write_bytes(b"x")
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return float("nan"), 0.5
+
+    cfg = AriSettings()
+    train, test = ari_row(HOME, cache, cfg, "m (pretrained)", mem, obs, compute)
+    assert math.isnan(train) and test == 0.5 and len(calls) == 1
+    rows = [f for f in (tmp_path / "work").glob("*/ari/*.json") if ".stamp" not in f.name]
+    doc = json.loads(rows[0].read_text())
+    assert doc["train"] is None and doc["test"] == 0.5  # NaN stored as null
+    again = ari_row(HOME, cache, cfg, "m (pretrained)", mem, obs, compute)
+    assert math.isnan(again[0]) and again[1] == 0.5 and len(calls) == 1  # reused
+    st = (mem / "vectors.npy").stat()
+    os.utime(mem / "vectors.npy", ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))
+    ari_row(HOME, cache, cfg, "m (pretrained)", mem, obs, compute)
+    assert len(calls) == 2  # the memory changed: measured again
+    ari_row(HOME, cache, AriSettings(n_init=3), "m (pretrained)", mem, obs, compute)
+    assert len(calls) == 3  # other k-means settings too
