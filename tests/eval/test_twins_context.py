@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from eval_helpers import add_room
 
 from simview.eval.twins import identical_sets, instance_models
 from simview.scene.builder import MeshBuilder
@@ -86,15 +87,7 @@ def _twin_room():
     blue = b.add_material(Material(np.array([40, 60, 200], np.uint8), name="sh3d:sofa2|cloth"))
     green = b.add_material(Material(np.array([40, 160, 60], np.uint8)))
     red = b.add_material(Material(np.array([200, 40, 40], np.uint8)))
-    floor, wall = b.add_instance("floor", 0), b.add_instance("wall", 0)
-    b.add_box((0, -0.05, 0), (6.2, 0.1, 4.2), floor, grey)
-    for c, s in (
-        ((0, 1.25, -2.05), (6.2, 2.5, 0.1)),
-        ((0, 1.25, 2.05), (6.2, 2.5, 0.1)),
-        ((3.05, 1.25, 0), (0.1, 2.5, 4.2)),
-        ((-3.05, 1.25, 0), (0.1, 2.5, 4.2)),
-    ):
-        b.add_box(c, s, wall, grey)
+    add_room(b, grey)
     b.add_box((1.5, 0.45, -1.0), (0.5, 0.9, 0.5), b.add_instance("chair", 0), wood)
     b.add_box((-1.5, 0.45, -1.0), (0.5, 0.9, 0.5), b.add_instance("chair", 0), wood)
     b.add_box((-1.8, 0.4, 1.2), (1.8, 0.8, 0.8), b.add_instance("couch", 0), blue)
