@@ -83,14 +83,20 @@ def _cached(path: Path, make):  # type: ignore[no-untyped-def]
 def explore_with_context(scene_dir: Path, demo_obs: Path, out: Path, factor: float) -> Path:
     """The demo's exploration again, with context crops; checked against the demo's rows.
 
-    The camera pitches and fill points are the demo's own (its exploration's ``summary.json``:
-    a demo run with ``--pitch 0 -45 --fill`` is explored so again).
+    The grid, headings, frame size, camera pitches and fill points are the demo's own (its
+    exploration's ``summary.json``: a demo run with ``--pitch 0 --no-fill`` is explored so again).
     """
     s = demo_config().explore
-    done = json.loads((demo_obs / "summary.json").read_text())["config"]
+    summary = demo_obs / "summary.json"
+    try:
+        done = json.loads(summary.read_text())["config"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise SystemExit(f"{summary}: not the summary of a finished exploration ({e})") from None
     cfg = ExploreConfig(
-        spacing=s.spacing, headings=s.headings, width=s.size[0], height=s.size[1], context=factor,
-        pitches=tuple(float(p) for p in done.get("pitches", (0.0,))),
+        spacing=float(done.get("spacing", s.spacing)),
+        headings=int(done.get("headings", s.headings)),
+        width=int(done.get("width", s.size[0])), height=int(done.get("height", s.size[1])),
+        context=factor, pitches=tuple(float(p) for p in done.get("pitches", (0.0,))),
         fill=bool(done.get("fill", False)),
     )  # fmt: skip
     if not (out / "observations.parquet").is_file():
