@@ -27,8 +27,9 @@ as the context features (rows "+ surroundings", calibrated the same way).
 With ``--verify context`` (and/or ``surroundings``) it also answers every pool query with
 selective verification that matches context crops (or surroundings) instead of object crops
 (:func:`simview.memory.verification.prepare_verification` with ``images=``, calibrated on the
-memory's own held-out views, LightGlue at 256 px), for the demo's SimView and, when run, the
-context fine-tune (rows "verify on context").
+memory's own held-out views, 256 px, LightGlue or with ``--verify-matching mnn`` mutual nearest
+descriptors), for the memories ``--verify-memories`` names: the pretrained encoder's, the demo's
+SimView and, when run, the context fine-tune (rows "verify on context").
 
 Every step's arrays are cached under ``--work``; results go to ``--work/results.json``.
 Run it under the heavy lock::
@@ -80,8 +81,10 @@ def _cached(path: Path, make):  # type: ignore[no-untyped-def]
     return arr
 
 
-def explore_with_context(scene_dir: Path, demo_obs: Path, out: Path, factor: float) -> Path:
-    """The demo's exploration again, with context crops; checked against the demo's rows.
+def demo_explore_config(
+    demo_obs: Path, factor: float, max_points: int | None = None
+) -> ExploreConfig:
+    """The demo's exploration settings with context crops of ``factor``.
 
     The grid, headings, frame size, camera pitches and fill points are the demo's own (its
     exploration's ``summary.json``: a demo run with ``--pitch 0 --no-fill`` is explored so again).
@@ -92,13 +95,18 @@ def explore_with_context(scene_dir: Path, demo_obs: Path, out: Path, factor: flo
         done = json.loads(summary.read_text())["config"]
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise SystemExit(f"{summary}: not the summary of a finished exploration ({e})") from None
-    cfg = ExploreConfig(
+    return ExploreConfig(
         spacing=float(done.get("spacing", s.spacing)),
         headings=int(done.get("headings", s.headings)),
         width=int(done.get("width", s.size[0])), height=int(done.get("height", s.size[1])),
         context=factor, pitches=tuple(float(p) for p in done.get("pitches", (0.0,))),
-        fill=bool(done.get("fill", False)),
+        fill=bool(done.get("fill", False)), max_points=max_points,
     )  # fmt: skip
+
+
+def explore_with_context(scene_dir: Path, demo_obs: Path, out: Path, factor: float) -> Path:
+    """The demo's exploration again (:func:`demo_explore_config`), checked against its rows."""
+    cfg = demo_explore_config(demo_obs, factor)
     if not (out / "observations.parquet").is_file():
         explore(load_scene(scene_dir), out, cfg, scene_dir=scene_dir, overwrite=True)
     a = read_observations(demo_obs).table
@@ -681,17 +689,13 @@ def quick_home(
     """A small-settings run: ``points`` exploration points, ``per_instance`` pool queries each.
 
     The demo's SimView checkpoint of the home embeds a fresh memory of a seeded subset of the
-    demo's exploration points (with context crops) and the first ``per_instance`` pool queries
-    of every goal instance (``twin_queries`` of each goal in an identical set); one draw (all of
-    them) is scored.
+    demo's exploration points (its settings, :func:`demo_explore_config`, with context crops)
+    and the first ``per_instance`` pool queries of every goal instance (``twin_queries`` of
+    each goal in an identical set); one draw (all of them) is scored.
     """
     hw = base / "work" / home
     scene_dir = base / "homes" / home
-    s = demo_config().explore
-    cfg = ExploreConfig(
-        spacing=s.spacing, headings=s.headings, width=s.size[0], height=s.size[1],
-        context=factor, max_points=points,
-    )  # fmt: skip
+    cfg = demo_explore_config(hw / "explore", factor, max_points=points)
     obs = work / home / f"quick-{points}"
     if not (obs / "observations.parquet").is_file():
         explore(load_scene(scene_dir), obs, cfg, scene_dir=scene_dir, overwrite=True)

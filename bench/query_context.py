@@ -96,7 +96,8 @@ def run_home(base: Path, bench: Path, out: Path, home: str, factor: float) -> di
     # the bench/context.py run's file: its views, calibrated weight and holdout (0.3 m on the
     # demo), named as bench.context.verify_on_context names it
     tag = f"context-same-category-p6-cosine-mnn-v{cfg.views}-pool0"
-    tag += (f"-w{weight:g}" if weight else "") + f"-r{cfg.holdout_radius:g}"
+    tag += f"-w{weight:g}" if weight else ""
+    tag += f"-r{cfg.holdout_radius:g}" if cfg.holdout_radius != 0.75 else ""
     ref = np.load(bench / f"f{factor:g}" / home / "simview" / f"verify-{tag}.npz")["ids"]
     scene = load_scene(base / "homes" / home)
     cats = {i: ins.category for i, ins in scene.instances.items()}

@@ -63,14 +63,15 @@ def _add_settings(p: argparse.ArgumentParser) -> None:
         help="camera pitches in degrees at every exploration heading (evaluate: 0, the paper's "
         "level camera; demo: 0 -45, a second frame looking down)",
     )
-    g.add_argument(
+    fill = g.add_mutually_exclusive_group()
+    fill.add_argument(
         "--fill",
         action="store_const",
         const=True,
         default=None,
         help="also explore free space the grid leaves uncovered (fill points; the demo's default)",
     )
-    g.add_argument(
+    fill.add_argument(
         "--no-fill",
         dest="fill",
         action="store_const",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -76,3 +77,10 @@ def average_stat(per_home: Mapping[str, Sequence[RetrievalScores]]) -> dict[str,
     out["n_instances"] = int(sum(max(s.n_instances for s in v) for v in lists))
     out["trials"] = len(per_trial)
     return out
+
+
+def fmt_mean_std(ms: dict[str, Any] | None, digits: int = 3) -> str:
+    """``"0.712 ± 0.031"`` from a STAT's ``{"mean", "std"}``; a dash for None or NaN."""
+    if not ms or ms.get("mean") is None or math.isnan(float(ms["mean"])):
+        return "—"
+    return f"{float(ms['mean']):.{digits}f} ± {float(ms['std']):.{digits}f}"

@@ -34,13 +34,12 @@ from simview.data.frames import FramesConfig, observe_frames
 from simview.errors import SimViewError
 from simview.eval import stages
 from simview.eval.aggregate import average_stat, trial_stat
-from simview.eval.cache import safe_name
+from simview.eval.cache import StageCache, safe_name
 from simview.eval.config import EvalConfig, ExploreSettings
 from simview.eval.homes import HomeSource
 from simview.eval.plan import MethodPlan, checkpoint_spec, plan_nav_methods
 from simview.eval.pool import QueryPool, read_pool, trial_draws
 from simview.eval.scoring import MethodScores, PoolRanking, rank_pool, score_trials
-from simview.eval.stages import StageCache
 from simview.io import atomic_write
 from simview.mapping.build import MAP_JSON, MapConfig, build_map
 from simview.mapping.fusion import FusionConfig

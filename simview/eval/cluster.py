@@ -31,13 +31,12 @@ from typing import Any
 
 from simview.errors import SimViewError
 from simview.eval import stages
-from simview.eval.cache import safe_name
+from simview.eval.cache import StageCache, Timings, safe_name
 from simview.eval.homes import HomeSource
 from simview.eval.plan import checkpoint_spec, weights_file
 from simview.eval.pool import read_pool
 from simview.eval.run import HomeJob
 from simview.eval.scoring import HomeScores
-from simview.eval.stages import StageCache, Timings
 
 log = logging.getLogger(__name__)
 

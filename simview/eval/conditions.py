@@ -42,14 +42,13 @@ from typing import Any
 import numpy as np
 
 from simview.eval import stages
-from simview.eval.cache import file_fingerprint
+from simview.eval.cache import StageCache, file_fingerprint
 from simview.eval.config import EvalConfig
 from simview.eval.homes import HomeSource
 from simview.eval.metrics import sample_queries, score_rankings
 from simview.eval.plan import MethodPlan
 from simview.eval.pool import QueryPool, read_pool
 from simview.eval.scoring import categories
-from simview.eval.stages import StageCache
 from simview.images import open_rgb
 from simview.io import atomic_path
 from simview.memory import encoding

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 from simview.errors import SimViewError
@@ -401,9 +402,9 @@ DEMO_BUDGETS: tuple[tuple[str, float], ...] = (
 #: points where the grid leaves free space uncovered. A level camera at 1.31 m with a 63 degree
 #: vertical field of view sees a chair's seat only from 1.4 m away or more; looking down too,
 #: the memory sees furniture as people photograph it (docs/benchmarks.md, "How the robot
-#: explores": the demo's mAP 0.833 -> 0.917 with SimView; docs/context.md). ``--pitch 0
+#: explores": the demo's SimView mAP 0.833 -> 0.917, the same day; docs/context.md). ``--pitch 0
 #: --no-fill`` is the paper's camera.
-DEMO_EXPLORE: dict[str, Any] = {"pitches": (0.0, -45.0), "fill": True}
+DEMO_EXPLORE: Mapping[str, Any] = MappingProxyType({"pitches": (0.0, -45.0), "fill": True})
 
 
 def demo_config(**changes: Any) -> EvalConfig:

@@ -23,10 +23,9 @@ from typing import TYPE_CHECKING, Any
 
 from simview import __version__
 from simview.errors import SimViewError
-from simview.eval.cache import is_fresh, stage_key, write_stamp
+from simview.eval.cache import Progress, Timings, is_fresh, stage_key, write_stamp
 from simview.eval.config import EvalConfig, demo_config
 from simview.eval.run import EvalOutcome, HomeRunner, evaluate
-from simview.eval.stages import Progress, Timings
 from simview.io import atomic_write
 from simview.scene.assets.library import default_furniture
 from simview.scene.generate import generate_home

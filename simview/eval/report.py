@@ -55,7 +55,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from simview.eval.aggregate import fmt_mean_std
 from simview.eval.report_conditions import condition_tables
+from simview.eval.report_twins import identical_sets_table
 from simview.io import atomic_write
 
 __all__ = [
@@ -87,13 +89,6 @@ METRICS = {
 DASH = "—"
 #: Marks the rows scored on the verification subset.
 SUBSET_MARK = " †"
-
-
-def fmt_mean_std(ms: dict[str, Any] | None, digits: int = 3) -> str:
-    """``"0.712 ± 0.031"`` from ``{"mean", "std"}``; a dash for None or NaN."""
-    if not ms or ms.get("mean") is None or math.isnan(float(ms["mean"])):
-        return DASH
-    return f"{float(ms['mean']):.{digits}f} ± {float(ms['std']):.{digits}f}"
 
 
 def _fmt(value: float | None, digits: int = 3) -> str:
@@ -277,51 +272,6 @@ def _average_table(
     )
 
 
-def identical_sets_table(results: dict[str, Any]) -> Table | None:
-    """Table II on identical objects: twins' and others' same-category share and mAP.
-
-    One row per method with ``identical_sets`` (and a row of its object-only ranking first when
-    it ranked with context features); the average over the homes whose goals include
-    identical objects. None when no method has them (procedural homes, no scenes).
-    """
-    rows = []
-    goals: dict[str, int] = {}
-    for m in results["methods"]:
-        same = m.get("identical_sets")
-        if m.get("status", "ok") != "ok" or not same:
-            continue
-        goals.update(same.get("goals") or {})
-        avg = same.get("average") or {}
-        kinds = [("_object", " — object only"), ("", " — object + context")]
-        if "twins_object" not in avg:
-            kinds = [("", "")]
-        for suffix, what in kinds:
-            tw, ot = avg.get("twins" + suffix), avg.get("others" + suffix)
-            cells = [
-                fmt_mean_std((tw or {}).get("same_category")),
-                fmt_mean_std((tw or {}).get("map")),
-                fmt_mean_std((ot or {}).get("same_category")),
-                fmt_mean_std((ot or {}).get("map")),
-            ]
-            rows.append((_method_label(m) + what, str(m.get("arch", "")), *cells))
-    if not rows:
-        return None
-    homes = ", ".join(f"{h} {n}" for h, n in goals.items())
-    return Table(
-        key="identical_sets",
-        title="Table II on identical objects — goals with an identical twin in the home, and the "
-        "others (average over the homes that have them)",
-        header=("Method", "Architecture", "twins: same category", "twins: mAP",
-                "others: same category", "others: mAP"),
-        rows=tuple(rows),
-        note="Twins: queries whose goal shares its category and furniture models with another "
-        "instance of the home (a dining chair of a set, one of a pair of nightstands; "
-        f"goal instances in such sets: {homes}). Same category: the top-1 is another instance of "
-        "the goal's category (Table II). Each trial's draw is split by its goals; mAP over each "
-        "part's instances. docs/context.md tells twins apart by their surroundings.",
-    )  # fmt: skip
-
-
 def ari_table(results: dict[str, Any]) -> Table | None:
     """Appendix Table III: ARI of k-means (k = #instances) on train / test views, per home."""
     ari = results.get("ari")
@@ -461,7 +411,7 @@ def tables(results: dict[str, Any]) -> list[Table]:
         out.insert(1, tv)
     ti = identical_sets_table(results)
     if ti is not None:
-        out.append(ti)
+        out.append(Table(*ti))
     t3 = ari_table(results)
     if t3 is not None:
         out.append(t3)

@@ -29,7 +29,7 @@ import numpy as np
 from simview.errors import SimViewError
 from simview.eval import stages
 from simview.eval.built import BuiltHome, BuiltMapSettings, built_results, evaluate_built
-from simview.eval.cache import file_fingerprint, safe_name
+from simview.eval.cache import Progress, StageCache, Timings, file_fingerprint, safe_name
 from simview.eval.conditions import evaluate_conditions
 from simview.eval.config import KEYPOINT_LABEL, EvalConfig
 from simview.eval.homes import HomeSource, check_out_dir, resolve_homes
@@ -63,12 +63,9 @@ from simview.eval.scoring import (
     score_trials,
     short_of_queries,
 )
-from simview.eval.stages import Progress, StageCache, Timings
-from simview.eval.twins import identical_sets
 from simview.eval.verification import ChargedMatcher, SubsetRanking, keypoint_subset, verify_subset
 from simview.io import atomic_write
 from simview.memory.store import Memory
-from simview.scene.hm3d_io import load_scene
 
 __all__ = ["EvalOutcome", "HomeJob", "HomeRunner", "evaluate", "run_homes"]
 
@@ -245,9 +242,7 @@ def _evaluate_home(
         halves = stages.observation_halves(obs_dir, cfg.ari.split_seed)
         split_dir = stages.split(home, cache, cfg.ari.split_seed, obs_dir)
     draws = trial_draws(pool, cfg)
-    t0 = time.perf_counter()
-    twins = _identical_sets(home)
-    cache.timings.add(home.name, "score", time.perf_counter() - t0, False)
+    twins = stages.identical_sets(home, cache)
     models, methods, cats = _retrieval(
         home, cache, cfg, run_plans, obs_dir, split_dir, pool, draws, twins
     )
@@ -280,13 +275,6 @@ def _evaluate_home(
     short = short_of_queries(pool, cfg.queries.per_trial)
     scores = HomeScores(home.name, short, methods, ari, verify, work, ep_dir, nav_runs)
     return scores, figures
-
-
-def _identical_sets(home: HomeSource) -> dict[int, int]:
-    """The home's identical sets (instance id → set), {} without a scene to find them in."""
-    if home.scene_dir is None:
-        return {}
-    return identical_sets(load_scene(home.scene_dir))
 
 
 def _registered(

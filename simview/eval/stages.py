@@ -27,7 +27,6 @@ import os
 import shutil
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +35,7 @@ import pyarrow as pa
 
 from simview.errors import SimViewError
 from simview.eval.ari import split_views
-from simview.eval.cache import file_fingerprint, is_fresh, safe_name, stage_key, write_stamp
+from simview.eval.cache import StageCache, file_fingerprint, safe_name
 from simview.eval.config import (
     AriSettings,
     ExploreSettings,
@@ -48,6 +47,7 @@ from simview.eval.config import (
 from simview.eval.homes import HomeSource
 from simview.eval.plan import checkpoint_of, weights_file
 from simview.eval.pool import QueryPool, pool_context_crops
+from simview.eval.twins import identical_sets as find_identical_sets
 from simview.eval.verification import ChargedMatcher, SubsetRanking
 from simview.io import atomic_path, atomic_write
 from simview.memory import encoding
@@ -70,9 +70,6 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "FEATURE_CACHE",
-    "Progress",
-    "StageCache",
-    "Timings",
     "embed_seconds",
     "episodes",
     "explore",
@@ -89,95 +86,10 @@ __all__ = [
     "verify_row",
 ]
 
-Progress = Callable[[str], None]
-
 #: Directory (under ``REPORT_DIR/work``) caching keypoint features of stored crops.
 FEATURE_CACHE = "keypoint-features"
 #: Pool crops embedded to measure the latency of a memory cached without it.
 LATENCY_SAMPLE = 64
-
-
-@dataclass
-class Timings:
-    """Stage timings of a run (written to ``timings.json``)."""
-
-    rows: list[dict[str, Any]] = field(default_factory=list)
-    t0: float = field(default_factory=time.perf_counter)
-
-    def add(self, home: str, stage: str, seconds: float, cached: bool) -> None:
-        """Record one stage."""
-        self.rows.append(
-            {"home": home, "stage": stage, "seconds": round(seconds, 3), "cached": cached}
-        )
-
-    def per_stage(self) -> dict[str, float]:
-        """Seconds per stage name, summed over homes."""
-        out: dict[str, float] = {}
-        for r in self.rows:
-            out[r["stage"]] = round(out.get(r["stage"], 0.0) + r["seconds"], 3)
-        return out
-
-    def to_json(self, budgets: Sequence[tuple[str, float]]) -> dict[str, Any]:
-        """The ``timings.json`` document."""
-        per = self.per_stage()
-        bud = dict(budgets)
-        return {
-            "total_s": round(time.perf_counter() - self.t0, 3),
-            "per_stage_s": per,
-            "budget_s": bud,
-            "over_budget": [k for k, v in per.items() if k in bud and v > bud[k]],
-            "stages": self.rows,
-        }
-
-
-class StageCache:
-    """Runs stages unless their outputs are up to date; times them and reports progress.
-
-    Args:
-        work: ``REPORT_DIR/work``.
-        timings: where stage timings are recorded.
-        progress: called with one line per stage.
-    """
-
-    def __init__(self, work: Path, timings: Timings, progress: Progress | None = None) -> None:
-        self.work = work
-        self.timings = timings
-        self._say = progress or (lambda s: None)
-
-    def say(self, msg: str) -> None:
-        """Log ``msg`` and pass it to the progress callback."""
-        log.info(msg)
-        self._say(msg)
-
-    def home_dir(self, home: HomeSource) -> Path:
-        """The work directory of ``home`` (created)."""
-        d = self.work / safe_name(home.name)
-        d.mkdir(parents=True, exist_ok=True)
-        return d
-
-    def run(
-        self,
-        home: HomeSource,
-        stage: str,
-        key_obj: Any,
-        stamp: Path,
-        outputs: Sequence[Path],
-        fn: Callable[[], None],
-    ) -> bool:
-        """Run ``fn`` unless its outputs are fresh; returns True when reused."""
-        key = stage_key(key_obj)
-        t0 = time.perf_counter()
-        if is_fresh(stamp, key, outputs):
-            self.timings.add(home.name, stage, time.perf_counter() - t0, True)
-            self.say(f"[{home.name}] {stage}: reusing {stamp.parent}")
-            return True
-        self.say(f"[{home.name}] {stage} ...")
-        fn()
-        dt = time.perf_counter() - t0
-        write_stamp(stamp, key, key_obj, dt)
-        self.timings.add(home.name, stage, dt, False)
-        self.say(f"[{home.name}] {stage}: {dt:.1f} s")
-        return False
 
 
 def _dir_fp(d: Path, names: Sequence[str]) -> list[list[Any]]:
@@ -286,6 +198,26 @@ def observation_halves(obs_dir: Path, seed: int) -> dict[str, np.ndarray]:
     s = split_views(np.asarray(tab.column("instance_id").to_numpy()), seed)
     obs_ids = np.asarray(tab.column("obs_id").to_numpy(), np.int64)
     return {"train": obs_ids[s.train], "test": obs_ids[s.test]}
+
+
+def identical_sets(home: HomeSource, cache: StageCache) -> dict[int, int]:
+    """The home's identical sets (instance id → set, :func:`simview.eval.twins.identical_sets`).
+
+    Found once per scene (``work/<home>/identical_sets.json``, reused while the scene's files
+    are unchanged): loading a demo home takes 1–2 s. {} for a home without a scene.
+    """
+    scene_dir = home.scene_dir
+    if scene_dir is None:
+        return {}
+    out = cache.home_dir(home) / "identical_sets.json"
+
+    def run() -> None:
+        sets = find_identical_sets(load_scene(scene_dir))
+        atomic_write(out, json.dumps({str(k): v for k, v in sorted(sets.items())}) + "\n")
+
+    stamp = out.with_name("identical_sets.stamp.json")
+    cache.run(home, "identical-sets", {"scene": _scene_fp(scene_dir)}, stamp, [out], run)
+    return {int(k): int(v) for k, v in json.loads(out.read_text()).items()}
 
 
 def ari_row(

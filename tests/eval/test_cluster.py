@@ -69,8 +69,8 @@ def test_ray_run_equals_the_sequential_run(tmp_path, monkeypatch, tiny_scene_dir
     t = json.loads((tmp_path / "ray" / "timings.json").read_text())
     computed = [s["stage"] for s in t["stages"] if not s["cached"]]
     # the query conditions and the open set run in the driver once every home is done (they
-    # need all homes' pools), as in the sequential run
-    driver = ("score", "ari", "figures", "queries-phone", "conditions")
+    # need all homes' pools), as in the sequential run; the home pass finds the identical sets
+    driver = ("score", "identical-sets", "ari", "figures", "queries-phone", "conditions")
     stage_rows = [s for s in computed if s not in driver]
     # each stage task computed its stage once; the home pass computed none again
     assert len(stage_rows) == len([n for n in runner.submitted if not n.endswith(":home")])

@@ -144,6 +144,9 @@ def test_cli_exploration_pitch_and_fill_map_onto_the_config():
         cfg = demo_config(**_overrides(level))
         assert cfg.explore.pitches == (0.0,) and cfg.explore.fill is False
         assert not any(d.startswith("camera pitches") for d in differences_from_paper(cfg))
+        with pytest.raises(SystemExit) as e:  # both: refused, not the last one winning
+            build_parser().parse_args([*cmd, "--fill", "--no-fill"])
+        assert e.value.code == 2
     for bad in ((), (0.0, 90.0)):
         with pytest.raises(SimViewError, match="--pitch"):
             EvalConfig().replace(explore={"pitches": bad})

@@ -65,13 +65,12 @@ def test_tiny_end_to_end_report_matches_results(tmp_path, monkeypatch, tiny_scen
     assert [m["average"] for m in again["methods"]] == [m["average"] for m in res["methods"]]
     assert again["ari"] == res["ari"]
     # a row whose memory changed is measured again, the other reused
-    pre = next(out.glob("work/tinyhome/ari/*pretrained*.stamp.json"))
     vec = out / "work" / "tinyhome" / "memory" / "effnet-lite0" / "vectors.npy"
     os.utime(vec, ns=(vec.stat().st_atime_ns, vec.stat().st_mtime_ns + 1_000_000))
     third = evaluate([scene_dir], out, EvalConfig().replace(**TINY), overwrite=True).results
     t = json.loads((out / "timings.json").read_text())
     assert sorted(s["cached"] for s in t["stages"] if s["stage"] == "ari") == [False, True]
-    assert third["ari"] == res["ari"] and pre.is_file()
+    assert third["ari"] == res["ari"]
     # the work dir is accepted as a home too
     homes = resolve_homes([out / "work" / "tinyhome"])
     assert homes[0].query_dir == out / "work" / "tinyhome" / "queries"

@@ -4,8 +4,9 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from simview.eval.cache import StageCache, Timings
 from simview.eval.homes import HomeSource
-from simview.eval.stages import StageCache, Timings, observation_halves, split
+from simview.eval.stages import observation_halves, split
 
 HOME = HomeSource("my home", Path("/h"), None, None, None)
 

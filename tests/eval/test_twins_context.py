@@ -101,6 +101,7 @@ def test_an_evaluation_with_context_scores_the_twins_object_only_and_with_contex
     from simview.eval.config import EvalConfig
     from simview.eval.report import fmt_mean_std
     from simview.eval.run import evaluate
+    from simview.eval.stages import identical_sets as stages_identical_sets
     from simview.scene.hm3d_io import write_scene
 
     scene = _twin_room()
@@ -133,3 +134,36 @@ def test_an_evaluation_with_context_scores_the_twins_object_only_and_with_contex
     ]
     cells = [c.strip() for c in rows[1].strip("|").split("|")]
     assert cells[2] == fmt_mean_std(same["average"]["twins"]["same_category"])
+    # the object-only rows are the ranking without context features, the others with them
+    from simview.eval.aggregate import trial_stat
+    from simview.eval.cache import StageCache, Timings
+    from simview.eval.homes import resolve_homes
+    from simview.eval.pool import read_pool, trial_draws
+    from simview.eval.scoring import categories, identical_set_scores, rank_pool
+    from simview.eval.stages import read_query_context, read_query_features
+    from simview.memory.store import Memory
+
+    home = resolve_homes([scene_dir])[0]
+    cache = StageCache(tmp_path / "out" / "work", Timings())
+    pool = read_pool(tmp_path / "out" / "work" / "twinroom" / "queries")
+    mem = Memory.load(tmp_path / "out" / "work" / "twinroom" / "memory" / "effnet-lite0")
+    qf = read_query_features(home, cache, "effnet-lite0", pool)
+    qc = read_query_context(home, cache, "effnet-lite0", pool)
+    assert mem.context is not None and qc is not None
+    cats, draws = categories(mem, pool), trial_draws(pool, cfg)
+    plain = identical_set_scores(pool, draws, [rank_pool(mem, qf, cfg.ranked)], cats, twins)
+    both = identical_set_scores(pool, draws, [rank_pool(mem, qf, cfg.ranked, qc)], cats, twins)
+    assert plain is not None and both is not None
+    per = same["per_home"]["twinroom"]
+    assert per["twins_object"] == _json(trial_stat(plain.twins))
+    assert per["others_object"] == _json(trial_stat(plain.others))
+    assert per["twins"] == _json(trial_stat(both.twins))
+    # and the stage that found the sets is reused on the next call
+    assert stages_identical_sets(home, cache) == twins
+    assert cache.timings.rows[-1]["stage"] == "identical-sets" and cache.timings.rows[-1]["cached"]
+
+
+def _json(d):
+    import json
+
+    return json.loads(json.dumps(d))

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
-from conftest import make_room
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from observe_helpers import make_room
 
 from simview.errors import SimViewError
 from simview.observe.freespace import FreeSpace, FreeSpaceConfig, compute_free_space

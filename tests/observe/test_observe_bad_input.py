@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from conftest import make_room
+from observe_helpers import make_room
 
 from simview.errors import SimViewError
 from simview.observe.explore import ExploreConfig, explore
@@ -143,7 +143,7 @@ def test_cli_size_and_spacing_limits(tmp_path, capsys):
 _CHILD = """
 import sys, time
 sys.path.insert(0, {tests!r})
-from conftest import make_room
+from observe_helpers import make_room
 import importlib
 ex = importlib.import_module("simview.observe.explore")
 from simview.observe.freespace import FreeSpaceConfig, compute_free_space

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from conftest import make_room
+from observe_helpers import make_room
 from PIL import Image
 
 from simview.observe.crops import CropConfig, crop_square, square_box

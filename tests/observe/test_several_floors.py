@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import STOREY_FLOORS
+from observe_helpers import STOREY_FLOORS
 
 from simview.observe.crops import CropConfig
 from simview.observe.explore import ExploreConfig, explore
