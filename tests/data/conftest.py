@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scene_parts import add_floor_and_walls
 
 from simview.scene.builder import MeshBuilder
 from simview.scene.hm3d_io import write_scene
@@ -18,14 +19,7 @@ def make_room() -> Scene:
     blue = b.add_material(Material(np.array([40, 60, 210], np.uint8)))
     floor = b.add_instance("floor", 0)
     wall = b.add_instance("wall", 0)
-    b.add_box((0, -0.05, 0), (5.2, 0.1, 4.2), floor, grey)
-    for c, s in (
-        ((0, 1.25, -2.05), (5.2, 2.5, 0.1)),
-        ((0, 1.25, 2.05), (5.2, 2.5, 0.1)),
-        ((2.55, 1.25, 0), (0.1, 2.5, 4.2)),
-        ((-2.55, 1.25, 0), (0.1, 2.5, 4.2)),
-    ):
-        b.add_box(c, s, wall, grey)
+    add_floor_and_walls(b, floor, wall, grey, (5.2, 4.2))
     chair = b.add_instance("chair", 0)
     b.add_box((1.0, 0.45, -1.0), (0.5, 0.9, 0.5), chair, red)
     couch = b.add_instance("couch", 1)

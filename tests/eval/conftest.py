@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from eval_helpers import add_room
+from scene_parts import add_floor_and_walls
 
 from simview.scene.builder import MeshBuilder
 from simview.scene.types import Material, Scene
@@ -15,7 +15,8 @@ def make_tiny_home() -> Scene:
         b.add_material(Material(np.array(c, np.uint8)))
         for c in ([200, 40, 40], [40, 160, 60], [40, 60, 200], [200, 200, 40], [150, 90, 40])
     )
-    add_room(b, grey)
+    floor, wall = b.add_instance("floor", 0), b.add_instance("wall", 0)
+    add_floor_and_walls(b, floor, wall, grey)
     b.add_box((0, 2.55, 0), (6.2, 0.1, 4.2), b.add_instance("ceiling", 0), grey)
     b.add_box((1.5, 0.45, -1.0), (0.5, 0.9, 0.5), b.add_instance("chair", 0), red)
     b.add_box((-1.5, 0.45, -1.2), (0.6, 0.9, 0.5), b.add_instance("chair", 0), yellow)

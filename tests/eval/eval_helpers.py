@@ -71,16 +71,3 @@ def array_memory(vectors, instance_id, categories):
     rows = np.arange(n, dtype=np.int64)
     crops = np.asarray([f"/crops/{k}.png" for k in range(n)], object)
     return Memory(header, v, rows, iid, crops, np.zeros(n, np.int32), rows, instances)
-
-
-def add_room(b, material):
-    """A 6.2 x 4.2 m floor and four 2.5 m walls (instances "floor", "wall") on MeshBuilder ``b``."""
-    floor, wall = b.add_instance("floor", 0), b.add_instance("wall", 0)
-    b.add_box((0, -0.05, 0), (6.2, 0.1, 4.2), floor, material)
-    for c, s in (
-        ((0, 1.25, -2.05), (6.2, 2.5, 0.1)),
-        ((0, 1.25, 2.05), (6.2, 2.5, 0.1)),
-        ((3.05, 1.25, 0), (0.1, 2.5, 4.2)),
-        ((-3.05, 1.25, 0), (0.1, 2.5, 4.2)),
-    ):
-        b.add_box(c, s, wall, material)

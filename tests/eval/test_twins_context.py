@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from eval_helpers import add_room
+from scene_parts import add_floor_and_walls
 
 from simview.eval.twins import identical_sets, instance_models
 from simview.scene.builder import MeshBuilder
@@ -87,7 +87,8 @@ def _twin_room():
     blue = b.add_material(Material(np.array([40, 60, 200], np.uint8), name="sh3d:sofa2|cloth"))
     green = b.add_material(Material(np.array([40, 160, 60], np.uint8)))
     red = b.add_material(Material(np.array([200, 40, 40], np.uint8)))
-    add_room(b, grey)
+    floor, wall = b.add_instance("floor", 0), b.add_instance("wall", 0)
+    add_floor_and_walls(b, floor, wall, grey)
     b.add_box((1.5, 0.45, -1.0), (0.5, 0.9, 0.5), b.add_instance("chair", 0), wood)
     b.add_box((-1.5, 0.45, -1.0), (0.5, 0.9, 0.5), b.add_instance("chair", 0), wood)
     b.add_box((-1.8, 0.4, 1.2), (1.8, 0.8, 0.8), b.add_instance("couch", 0), blue)

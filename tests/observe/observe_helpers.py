@@ -5,6 +5,7 @@ A module of its own (not conftest.py), so tests import it by a name no other tes
 """
 
 import numpy as np
+from scene_parts import add_floor_and_walls
 
 from simview.scene.builder import MeshBuilder
 from simview.scene.types import Material, Scene
@@ -18,14 +19,7 @@ def make_room(*, with_objects: bool = True, ceiling: bool = True) -> Scene:
     blue = b.add_material(Material(np.array([40, 60, 200], np.uint8)))
     floor = b.add_instance("floor", 0)
     wall = b.add_instance("wall", 0)
-    b.add_box((0, -0.05, 0), (6.2, 0.1, 4.2), floor, grey)
-    for c, s in (
-        ((0, 1.25, -2.05), (6.2, 2.5, 0.1)),
-        ((0, 1.25, 2.05), (6.2, 2.5, 0.1)),
-        ((3.05, 1.25, 0), (0.1, 2.5, 4.2)),
-        ((-3.05, 1.25, 0), (0.1, 2.5, 4.2)),
-    ):
-        b.add_box(c, s, wall, grey)
+    add_floor_and_walls(b, floor, wall, grey)
     if ceiling:
         ceil = b.add_instance("ceiling", 0)
         b.add_box((0, 2.55, 0), (6.2, 0.1, 4.2), ceil, grey)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scene_parts import add_floor_and_walls
 
 from simview.observe.explore import ExploreConfig
 from simview.pipeline import PipelineConfig
@@ -19,14 +20,7 @@ def make_room() -> Scene:
     green = b.add_material(Material(np.array([40, 160, 60], np.uint8)))
     blue = b.add_material(Material(np.array([40, 60, 200], np.uint8)))
     floor, wall, ceil = (b.add_instance(c, 0) for c in ("floor", "wall", "ceiling"))
-    b.add_box((0, -0.05, 0), (6.2, 0.1, 4.2), floor, grey)
-    for c, s in (
-        ((0, 1.25, -2.05), (6.2, 2.5, 0.1)),
-        ((0, 1.25, 2.05), (6.2, 2.5, 0.1)),
-        ((3.05, 1.25, 0), (0.1, 2.5, 4.2)),
-        ((-3.05, 1.25, 0), (0.1, 2.5, 4.2)),
-    ):
-        b.add_box(c, s, wall, grey)
+    add_floor_and_walls(b, floor, wall, grey)
     b.add_box((0, 2.55, 0), (6.2, 0.1, 4.2), ceil, grey)
     b.add_box((1.5, 0.45, -1.0), (0.5, 0.9, 0.5), b.add_instance("chair", 0), red)
     b.add_box((-1.8, 0.4, 1.2), (1.8, 0.8, 0.8), b.add_instance("couch", 0), blue)
